@@ -1,0 +1,116 @@
+"""The discriminator actor of paper 3.3.2, as a TorchRL policy ``observation -> action``.
+
+``DiscriminatorNetwork`` is pi(s, a) in (0, 1): the probability of accepting action a in state s.
+``DiscriminatorActor`` acts by rejection sampling: draw K uniform candidates in the action box,
+accept each, in order, with probability pi(s, a), return the first accepted one. An untrained
+actor gives every candidate the same probability, so it acts uniformly over the box.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import nn
+from torchrl.data import Composite
+from torchrl.envs.utils import ExplorationType, exploration_type
+
+from cbdpi.box import ActionBox
+from cbdpi.stacked import StackedStateInputMLP
+
+ON_REJECT = ("proportional", "best", "uniform")
+
+
+class DiscriminatorNetwork(nn.Module):
+    """pi(s, a) = sigmoid(MLP([s; a])), first layer factorised (state half once per state).
+
+    The output layer starts at zero, so an untrained pi is exactly 0.5 for every (s, a): the
+    actor "starts fully uniform over the whole action space" (3.3.3) by construction rather than
+    only approximately, as a randomly initialised last layer would give.
+    """
+
+    def __init__(
+        self, obs_dim: int, action_dim: int, hidden_sizes: Sequence[int] = (256,), zero_init_output: bool = True
+    ):
+        super().__init__()
+        self.net = StackedStateInputMLP(1, obs_dim, action_dim, hidden_sizes, 1)
+        if zero_init_output:
+            weight, bias = self.net.output_layer
+            with torch.no_grad():
+                weight.zero_()
+                bias.zero_()
+
+    def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """``obs: [B, obs_dim], actions: [B, K, action_dim] -> probabilities [B, K]``."""
+        return torch.sigmoid(self.net(obs.unsqueeze(0), actions.unsqueeze(0))[0, ..., 0])
+
+
+class DiscriminatorActor(TensorDictModuleBase):
+    """Rejection-sampling policy over a ``DiscriminatorNetwork`` (paper 3.3.2).
+
+    Exploration type ``RANDOM`` or unset: the first accepted of ``num_candidates`` uniform
+    candidates. When none is accepted (the paper is silent), ``on_reject`` decides:
+    ``proportional`` (default) draws one candidate with probability proportional to pi, which is
+    what continuing the scan over ever more candidates converges to, so the policy stays the
+    paper's a ~ pi(a|s); ``best`` takes the candidate with the largest pi; ``uniform`` takes the
+    first candidate. ``DETERMINISTIC`` / ``MODE`` / ``MEAN`` / ``MEDIAN``: the candidate with the
+    largest pi. Works on any batch shape of observations.
+    """
+
+    def __init__(
+        self,
+        network: DiscriminatorNetwork,
+        action_spec,
+        num_candidates: int = 4096,
+        on_reject: str = "proportional",
+        observation_key="observation",
+        action_key="action",
+    ):
+        super().__init__()
+        if on_reject not in ON_REJECT:
+            raise ValueError(f"actor.on_reject must be one of {ON_REJECT}, got {on_reject!r}")
+        if num_candidates < 1:
+            raise ValueError(f"actor.num_candidates must be >= 1, got {num_candidates}")
+        self.network = network
+        self.action_box = ActionBox(action_spec.space.low, action_spec.space.high)
+        self.action_shape = action_spec.shape
+        self.num_candidates = num_candidates
+        self.on_reject = on_reject
+        self.in_keys = [observation_key]
+        self.out_keys = [action_key]
+        self.spec = Composite({action_key: action_spec})
+
+    @torch.no_grad()
+    def select(self, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
+        """``obs: [B, obs_dim] -> actions [B, action_dim]``."""
+        batch = obs.shape[0]
+        candidates = self.action_box.sample(batch, self.num_candidates)
+        probs = self.network(obs, candidates)
+        if deterministic:
+            index = probs.argmax(-1)
+        else:
+            accepted = torch.rand_like(probs) < probs
+            any_accepted = accepted.any(-1)
+            # argmax returns the *first* maximal index: the first accepted candidate.
+            index = accepted.to(torch.uint8).argmax(-1)
+            if not bool(any_accepted.all()):
+                index = torch.where(any_accepted, index, self._fallback(probs))
+        return candidates[torch.arange(batch, device=obs.device), index]
+
+    def _fallback(self, probs: torch.Tensor) -> torch.Tensor:
+        if self.on_reject == "proportional":
+            return torch.multinomial(probs.clamp_min(1e-12), 1).squeeze(-1)
+        if self.on_reject == "best":
+            return probs.argmax(-1)
+        return torch.zeros(probs.shape[0], dtype=torch.long, device=probs.device)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        obs = tensordict.get(self.in_keys[0])
+        batch_shape = obs.shape[:-1]
+        mode = exploration_type()
+        deterministic = mode not in (None, ExplorationType.RANDOM)
+        action = self.select(obs.reshape(-1, obs.shape[-1]).float(), deterministic)
+        tensordict.set(self.out_keys[0], action.reshape(*batch_shape, *self.action_shape))
+        return tensordict

@@ -1,0 +1,35 @@
+"""The action box ``[low, high]`` that uniform actions are drawn from (paper 3.2.1, 3.3, 3.3.2)."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+class ActionBox(nn.Module):
+    """Bounds of a continuous action space, kept as buffers so they follow ``.to(device)``."""
+
+    def __init__(self, low: torch.Tensor, high: torch.Tensor):
+        super().__init__()
+        low = torch.as_tensor(low, dtype=torch.float32).flatten()
+        high = torch.as_tensor(high, dtype=torch.float32).flatten()
+        if low.shape != high.shape:
+            raise ValueError(f"action bounds differ in shape: {tuple(low.shape)} vs {tuple(high.shape)}")
+        if not (torch.isfinite(low).all() and torch.isfinite(high).all()):
+            raise ValueError("action bounds must be finite: uniform actions need a bounded box")
+        if not (high > low).all():
+            raise ValueError("every action dimension needs high > low")
+        self.register_buffer("low", low)
+        self.register_buffer("high", high)
+
+    @property
+    def dim(self) -> int:
+        return self.low.numel()
+
+    def sample(self, *shape: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Uniform actions of shape ``[*shape, dim]``."""
+        u = torch.rand(*shape, self.dim, generator=generator, device=self.low.device)
+        return self.low + (self.high - self.low) * u
+
+    def clip(self, action: torch.Tensor) -> torch.Tensor:
+        return torch.maximum(torch.minimum(action, self.high), self.low)

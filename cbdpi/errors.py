@@ -1,0 +1,57 @@
+"""Errors that stop a run at start with one line naming the setting at fault."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+
+class ConfigError(ValueError):
+    """A setting is invalid. The message starts with the setting's dotted name."""
+
+
+def _require(condition: bool, setting: str, message: str, value) -> None:
+    if not condition:
+        raise ConfigError(f"{setting}={value!r}: {message}")
+
+
+def validate_config(cfg: Mapping) -> None:
+    """Check every numeric setting before anything is built (cheap, no env needed)."""
+    _require(isinstance(cfg.critics, int) and cfg.critics >= 1, "critics", "needs at least 1 critic", cfg.critics)
+    rb, col, loss, upd = cfg.replay_buffer, cfg.collector, cfg.loss, cfg.schedule
+    _require(rb.batch_size >= 1, "replay_buffer.batch_size", "must be >= 1", rb.batch_size)
+    _require(rb.capacity >= 1, "replay_buffer.capacity", "must be >= 1", rb.capacity)
+    _require(
+        rb.batch_size <= rb.capacity,
+        "replay_buffer.batch_size",
+        f"is larger than replay_buffer.capacity={rb.capacity}: the buffer can never fill a batch",
+        rb.batch_size,
+    )
+    _require(col.total_frames >= 1, "collector.total_frames", "must be >= 1", col.total_frames)
+    _require(col.frames_per_batch >= 1, "collector.frames_per_batch", "must be >= 1", col.frames_per_batch)
+    _require(col.init_random_frames >= 0, "collector.init_random_frames", "must be >= 0", col.init_random_frames)
+    _require(0 < loss.alpha <= 1, "loss.alpha", "the critic learning rate of Eq. 4 must be in (0, 1]", loss.alpha)
+    _require(0 < loss.actor_lambda <= 1, "loss.actor_lambda", "lambda of Eq. 5 must be in (0, 1]", loss.actor_lambda)
+    _require(0 <= loss.gamma <= 1, "loss.gamma", "must be in [0, 1]", loss.gamma)
+    _require(loss.rho > 0, "loss.rho", "the advantage range of the dueling head must be > 0", loss.rho)
+    _require(loss.num_greedy_samples >= 1, "loss.num_greedy_samples", "must be >= 1", loss.num_greedy_samples)
+    _require(loss.num_vae_samples >= 1, "loss.num_vae_samples", "must be >= 1", loss.num_vae_samples)
+    _require(cfg.actor.num_candidates >= 1, "actor.num_candidates", "must be >= 1", cfg.actor.num_candidates)
+    for name in ("training_iterations", "updates_per_batch"):
+        _require(upd[name] >= 1, f"schedule.{name}", "must be >= 1", upd[name])
+    for name in ("critic_gradient_steps", "actor_gradient_steps", "vae_gradient_steps"):
+        _require(upd[name] >= 0, f"schedule.{name}", "must be >= 0", upd[name])
+    for name in ("critic_lr", "actor_lr", "vae_lr"):
+        _require(cfg.optim[name] > 0, f"optim.{name}", "must be > 0", cfg.optim[name])
+    for name in ("critic_hidden", "actor_hidden", "vae_hidden"):
+        sizes = list(cfg.network[name])
+        _require(
+            len(sizes) >= 1 and all(isinstance(h, int) and h >= 1 for h in sizes),
+            f"network.{name}",
+            "must be a non-empty list of positive layer widths",
+            sizes,
+        )
+    _require(cfg.network.vae_latent >= 1, "network.vae_latent", "must be >= 1", cfg.network.vae_latent)
+    backends = ("csv", "wandb", "tensorboard", "none")
+    _require(cfg.logger.backend in backends, "logger.backend", f"must be one of {backends}", cfg.logger.backend)
+    _require(cfg.eval.interval >= 0, "eval.interval", "must be >= 0 (0 disables evaluation)", cfg.eval.interval)
+    _require(cfg.eval.episodes >= 1, "eval.episodes", "must be >= 1", cfg.eval.episodes)

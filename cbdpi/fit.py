@@ -1,0 +1,139 @@
+"""Fits: several Adam steps of one loss on fixed data (Algorithm 1's "several gradient steps").
+
+``OptimizerFit`` is the plain PyTorch loop (``torch.optim.Adam``, fused), used when
+``compile=false``. ``AdamFit`` is the compiled fast path.
+
+Algorithm 1 fits every network "for several gradient steps" on a batch whose targets are fixed
+before the first step: 10 critic steps, 10 actor steps for each of the 16 critics in turn, and
+the VAE's steps, every env step. On a CPU each ``loss.backward(); optimizer.step()`` costs
+~0.5-1 ms of framework overhead whatever the batch, so the actor's 160 small sequential steps
+dominated the update. Here one step (forward, ``torch.func.grad``, Adam's update) is one function that
+``torch.compile`` turns into a few fused kernels, with no autograd graph at run time
+(actor fit of the paper config: 4.4 ms per 10 steps vs 10.3 ms with torch.optim.Adam, measured).
+
+``torch.optim.Adam`` cannot be traced into the same graph as the gradient, so Adam's update is
+written out below (Kingma & Ba, 2014, with torch.optim.Adam's defaults and bias correction);
+``tests/test_reference.py`` checks it against ``torch.optim.Adam`` step for step. Without
+``compile`` the same code runs eagerly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+from torch import nn
+from torch.func import functional_call, grad_and_value
+
+
+class OptimizerFit:
+    """``steps`` iterations of ``loss_fn(module, *data).backward(); Adam.step()``."""
+
+    def __init__(self, module: nn.Module, loss_fn: Callable, lr: float):
+        self.module = module
+        self.loss_fn = loss_fn
+        self.optim = torch.optim.Adam(module.parameters(), lr=lr, fused=True)
+
+    def __call__(self, *data, steps: int) -> torch.Tensor:
+        loss = torch.full((), float("nan"))
+        for _ in range(steps):
+            loss = self.loss_fn(self.module, *data)
+            self.optim.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optim.step()
+        return loss.detach()
+
+    def state_dict(self) -> dict:
+        return self.optim.state_dict()
+
+    def load_state_dict(self, state: dict) -> None:
+        self.optim.load_state_dict(state)
+
+
+def make_fit(module: nn.Module, loss_fn: Callable, lr: float, compile: bool):
+    """The compiled ``AdamFit`` or the eager ``OptimizerFit`` (same maths, tested equal)."""
+    return AdamFit(module, loss_fn, lr, compile=True) if compile else OptimizerFit(module, loss_fn, lr)
+
+
+class AdamFit:
+    """Adam on the parameters of ``module`` for ``loss_fn(module, *data)``.
+
+    ``__call__(*data, steps)`` performs ``steps`` Adam steps on the same ``data`` and returns the
+    loss of the last step (before its update), as the last ``loss.backward()`` would see it.
+    Parameters are updated in place; the Adam state lives in ``state_dict()``.
+    """
+
+    def __init__(
+        self,
+        module: nn.Module,
+        loss_fn: Callable,
+        lr: float,
+        betas: tuple[float, float] = (0.9, 0.999),
+        eps: float = 1e-8,
+        compile: bool = False,
+    ):
+        self.module = module
+        self.names = [name for name, _ in module.named_parameters()]
+        self.params = [p for _, p in module.named_parameters()]
+        self.lr, self.betas, self.eps = lr, betas, eps
+        self.exp_avg = [torch.zeros_like(p) for p in self.params]
+        self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
+        self.step_count = torch.zeros((), dtype=torch.float64)
+        wrapper = _LossOf(module, loss_fn)
+
+        def loss_of(params, *data):
+            return functional_call(wrapper, {f"net.{n}": p for n, p in zip(self.names, params)}, data)
+
+        self._grad_and_loss = grad_and_value(loss_of)
+        # One step per compiled call: compiling the unrolled ``steps`` loop took ~25 s per graph
+        # and ran no faster (measured); a single step compiles in ~3 s.
+        self._step = torch.compile(self._adam_step, dynamic=False) if compile else self._adam_step
+
+    def _adam_step(self, params, exp_avg, exp_avg_sq, step_count, *data):
+        beta1, beta2 = self.betas
+        step_count = step_count + 1
+        grads, loss = self._grad_and_loss(params, *data)
+        bias1 = 1 - beta1**step_count
+        bias2 = 1 - beta2**step_count
+        new_params, new_avg, new_avg_sq = [], [], []
+        for p, m, v, g in zip(params, exp_avg, exp_avg_sq, grads):
+            m = beta1 * m + (1 - beta1) * g
+            v = beta2 * v + (1 - beta2) * g * g
+            new_params.append(p - (self.lr / bias1) * m / ((v / bias2).sqrt() + self.eps))
+            new_avg.append(m)
+            new_avg_sq.append(v)
+        return new_params, new_avg, new_avg_sq, step_count, loss
+
+    @torch.no_grad()
+    def __call__(self, *data, steps: int) -> torch.Tensor:
+        loss = torch.full((), float("nan"))
+        for _ in range(steps):
+            params, exp_avg, exp_avg_sq, self.step_count, loss = self._step(
+                [p.detach() for p in self.params], self.exp_avg, self.exp_avg_sq, self.step_count, *data
+            )
+            for dst, src in zip(self.params + self.exp_avg + self.exp_avg_sq, params + exp_avg + exp_avg_sq):
+                dst.copy_(src)
+        return loss
+
+    def state_dict(self) -> dict:
+        return {"exp_avg": self.exp_avg, "exp_avg_sq": self.exp_avg_sq, "step": self.step_count}
+
+    def load_state_dict(self, state: dict) -> None:
+        for buf, value in zip(self.exp_avg, state["exp_avg"]):
+            buf.copy_(value)
+        for buf, value in zip(self.exp_avg_sq, state["exp_avg_sq"]):
+            buf.copy_(value)
+        self.step_count = state["step"].clone()
+
+
+class _LossOf(nn.Module):
+    """``forward(*data) = loss_fn(net, *data)``: lets ``functional_call`` swap ``net``'s parameters
+    for any method ``loss_fn`` calls on it (``forward``, ``loss``...)."""
+
+    def __init__(self, net: nn.Module, loss_fn: Callable):
+        super().__init__()
+        self.net = net
+        self.loss_fn = loss_fn
+
+    def forward(self, *data):
+        return self.loss_fn(self.net, *data)

@@ -1,0 +1,83 @@
+# Continuous BDPI. Defaults = the paper's BipedalWalker-v3 hyper-parameters (section 4.2);
+# each env file under conf/env/ may override some of them for its env (see the README).
+defaults:
+  - _self_
+  - env: BipedalWalker-v3   # after _self_: an env file overrides the defaults below
+
+critics: 16            # Nc, number of critics (4.2: 16)
+seed: 0
+compile: true          # torch.compile the candidate evaluations and the training losses
+threads: null          # torch intra-op threads (null: torch's default, one per core)
+
+collector:
+  total_frames: 1_000_000
+  frames_per_batch: 1  # env steps collected between updates (the paper updates every step)
+  init_random_frames: 1000   # uniform-random warm-up steps (the paper gives none; 10)
+
+replay_buffer:
+  capacity: 1_000_000  # 4.2: at most 1M experiences
+  batch_size: 512      # N, experiences per critic (4.2)
+  memmap: false        # store on disk (memory-mapped) under the run directory
+
+schedule:
+  updates_per_batch: 1      # Algorithm-1 passes after each collected batch
+  training_iterations: 1    # N_t (4.2: 1)
+  critic_gradient_steps: 10 # 4.2: 10 full-batch steps per training iteration
+  actor_gradient_steps: 10  # 4.2: 10
+  vae_gradient_steps: 10    # not given by the paper (5): same as the others
+  actor_update: sequential  # sequential (Algorithm 1) | batched (one fit on all critics' batches)
+
+optim:
+  critic_lr: 1.0e-4    # Adam (4.2)
+  actor_lr: 1.0e-4
+  vae_lr: 1.0e-4       # not given by the paper (5): same as the others
+
+network:
+  critic_hidden: [256]   # 4.2: one hidden layer of 256 (V and Ã streams each)
+  actor_hidden: [256]
+  vae_hidden: [256]      # encoder and decoder each
+  vae_latent: 8
+  dueling: true          # false: plain Q(s,a) MLP (the ablation of 4.3)
+
+loss:
+  alpha: 0.1             # critic learning rate of Eq. 4 (4.2)
+  gamma: 0.99            # not stated by the paper (13)
+  actor_lambda: 0.1      # lambda of Eq. 5 (4.2)
+  rho: 4.0               # advantage range of the dueling head (3.2.2, 4.2); scale it to the rewards
+  num_greedy_samples: 200  # uniform actions per state for the greedy step (4.2)
+  num_vae_samples: 50      # decoder samples per next state for V(s') (4.2)
+  greedy_q: min          # min (3.3's equation) | q_a (Algorithm 1)
+  stabilize: true        # 3.2.1; false is the ablation of 4.3
+  clip_actor_targets: true  # clip Eq. 5 targets to [0, 1]
+
+actor:
+  num_candidates: 4096   # uniform candidates per action (4.2)
+  on_reject: proportional  # none accepted: proportional | best | uniform
+
+vae:
+  kl_reduction: mean     # mean (BCQ, Eq. 3's 1/N) | sum over latent dims
+  clip_actions: true     # clip decoded actions to the action box
+  latent_clip: null      # e.g. 0.5 to clip prediction noise as BCQ does; null = N(0,1) (3.1.1)
+
+logger:
+  backend: csv           # csv | wandb | tensorboard | none
+  exp_name: cbdpi_${env.name}
+  log_interval: 1000     # frames between training-metric logs
+  wandb:
+    mode: offline        # offline never needs an account or network; "online" to sync
+    project: cbdpi
+    group: null
+
+eval:
+  interval: 10_000       # frames between deterministic evaluations (0: never)
+  episodes: 5
+
+checkpoint:
+  interval: 50_000       # frames between checkpoints (0: only at the end)
+
+hydra:
+  run:
+    dir: outputs/${env.name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}   # each job's overrides: <subdir>/.hydra/overrides.yaml

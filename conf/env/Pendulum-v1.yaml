@@ -1,0 +1,21 @@
+# @package _global_
+# CPU-sized configuration: learns in ~15k frames on a laptop CPU (README, "Measured").
+# rho: per-step rewards span [-16.3, 0], so rho = 4 saturates the advantage head (open question 9).
+env:
+  name: Pendulum-v1
+  constructor: torchrl.envs.GymEnv
+  kwargs: {}
+  max_episode_steps: null
+critics: 4
+collector:
+  total_frames: 15_000
+  init_random_frames: 1000
+replay_buffer:
+  batch_size: 256
+loss:
+  rho: 40.0
+eval:
+  interval: 1000
+  episodes: 5
+checkpoint:
+  interval: 0

@@ -1,0 +1,102 @@
+"""The discriminator actor: uniform when untrained, concentrated after training, TorchRL policy."""
+
+import torch
+from tensordict import TensorDict
+from torchrl.collectors import Collector
+from torchrl.data import Bounded
+from torchrl.envs import GymEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from cbdpi.actor import DiscriminatorActor, DiscriminatorNetwork
+from cbdpi.fit import OptimizerFit
+from cbdpi.loss import actor_mse
+from conftest import make_loss
+
+
+def _spec(low, high):
+    return Bounded(low=torch.tensor(low), high=torch.tensor(high), shape=(len(low),))
+
+
+def _ks_uniform(samples, low, high):
+    """Kolmogorov-Smirnov distance of 1-d samples to U(low, high)."""
+    x = ((samples - low) / (high - low)).sort().values
+    n = x.numel()
+    cdf = torch.arange(1, n + 1) / n
+    return torch.maximum((cdf - x).abs(), (x - (cdf - 1 / n)).abs()).max().item()
+
+
+def test_untrained_actor_is_uniform_over_the_box():
+    spec = _spec([-1.0, 0.0, -2.0], [1.0, 3.0, -1.0])
+    actor = DiscriminatorActor(DiscriminatorNetwork(5, 3), spec, num_candidates=256)
+    td = TensorDict({"observation": torch.randn(4000, 5)}, [4000])
+    with set_exploration_type(ExplorationType.RANDOM):
+        actions = actor(td)["action"]
+    assert actions.shape == (4000, 3)
+    for d, (lo, hi) in enumerate([(-1, 1), (0, 3), (-2, -1)]):
+        # KS critical value at 1% for n = 4000 is 1.63 / sqrt(n) = 0.026
+        assert _ks_uniform(actions[:, d], lo, hi) < 0.026, d
+    # and dimensions are not correlated
+    corr = torch.corrcoef(actions.T)
+    assert (corr - torch.eye(3)).abs().max() < 0.06
+
+
+def test_trained_actor_concentrates_on_the_greedy_action():
+    loss = make_loss(obs_dim=2, action_dim=2, hidden=(32,), actor_lambda=0.1)
+    actor = DiscriminatorActor(loss.actor_network, _spec([-1.0, -1.0], [1.0, 1.0]), num_candidates=512)
+    obs = torch.randn(128, 2)
+    greedy = torch.tensor([0.5, -0.5]).expand(128, 2)
+    fit = OptimizerFit(loss.actor_network, actor_mse, lr=3e-3)
+    for _ in range(300):  # Eq. 5 targets rebuilt from the current pi each time, as in training
+        actions, targets = loss.actor_targets(obs, greedy, loss.action_box.sample(128))
+        fit(obs, actions, targets, steps=1)
+    with set_exploration_type(ExplorationType.RANDOM):
+        sampled = actor(TensorDict({"observation": obs}, [128]))["action"]
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        best = actor(TensorDict({"observation": obs}, [128]))["action"]
+    # uniform actions are on average ~0.9 from (0.5, -0.5); sampled ones must be much closer
+    uniform = loss.action_box.sample(128)
+    assert (sampled - greedy).norm(dim=-1).mean() < 0.45 < (uniform - greedy).norm(dim=-1).mean()
+    with torch.no_grad():
+        pi_greedy = loss.actor_network(obs, greedy[:, None])[:, 0]
+        pi_uniform = loss.actor_network(obs, uniform[:, None])[:, 0]
+        pi_best = loss.actor_network(obs, best[:, None])[:, 0]
+    assert pi_greedy.mean() > 0.9 and pi_uniform.mean() < 0.3  # Eq. 5 pushed P+ up, P- down
+    # deterministic mode: a candidate at least as probable as the greedy action itself
+    assert (pi_best >= pi_greedy - 0.05).float().mean() > 0.95
+
+
+def test_deterministic_mode_takes_the_most_probable_candidate_and_batches():
+    net = DiscriminatorNetwork(3, 1, [8], zero_init_output=False)
+    actor = DiscriminatorActor(net, _spec([-1.0], [1.0]), num_candidates=64)
+    obs = torch.randn(2, 3, 3)  # any batch shape
+    torch.manual_seed(1)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        action = actor(TensorDict({"observation": obs}, [2, 3]))["action"]
+    assert action.shape == (2, 3, 1)
+    torch.manual_seed(1)
+    candidates = actor.action_box.sample(6, 64)
+    probs = net(obs.reshape(6, 3), candidates)
+    expected = candidates[torch.arange(6), probs.argmax(-1)]
+    torch.testing.assert_close(action.reshape(6, 1), expected)
+
+
+def test_rejecting_every_candidate_falls_back_per_setting():
+    for on_reject in ("proportional", "best", "uniform"):
+        net = DiscriminatorNetwork(2, 2, [8])
+        with torch.no_grad():
+            net.net.output_layer[1].fill_(-60.0)  # pi ~ 1e-26: nothing is ever accepted
+        actor = DiscriminatorActor(net, _spec([-1.0, -1.0], [1.0, 1.0]), num_candidates=32, on_reject=on_reject)
+        action = actor(TensorDict({"observation": torch.randn(500, 2)}, [500]))["action"]
+        assert torch.isfinite(action).all() and (action.abs() <= 1).all()
+        assert action.std(0).min() > 0.4  # equal pi everywhere: still spread over the box
+
+
+def test_collector_runs_the_actor_on_bipedal_walker():
+    env = GymEnv("BipedalWalker-v3")
+    actor = DiscriminatorActor(DiscriminatorNetwork(24, 4), env.action_spec, num_candidates=128)
+    collector = Collector(env, actor, frames_per_batch=20, total_frames=40)
+    batches = list(collector)
+    collector.shutdown()
+    assert len(batches) == 2
+    action = torch.cat([b["action"] for b in batches])
+    assert action.shape == (40, 4) and (action.abs() <= 1).all() and action.std() > 0.3

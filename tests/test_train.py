@@ -1,0 +1,145 @@
+"""train.py end to end: Hydra composition of the real configs with tiny overrides."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from cbdpi.builders import check_action_spec
+from cbdpi.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from train import train  # noqa: E402
+
+TINY = [
+    "critics=2",
+    "compile=false",
+    "replay_buffer.batch_size=16",
+    "collector.total_frames=60",
+    "collector.init_random_frames=20",
+    "schedule.critic_gradient_steps=2",
+    "schedule.actor_gradient_steps=2",
+    "schedule.vae_gradient_steps=2",
+    "loss.num_greedy_samples=8",
+    "loss.num_vae_samples=4",
+    "actor.num_candidates=64",
+    "network.critic_hidden=[16]",
+    "network.actor_hidden=[16]",
+    "network.vae_hidden=[16]",
+    "eval.interval=30",
+    "eval.episodes=1",
+    "logger.log_interval=10",
+    "checkpoint.interval=40",
+]
+
+
+def _compose(overrides):
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose("config", overrides=overrides)
+
+
+def _run(args, cwd, timeout=300):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run(
+        [sys.executable, str(ROOT / "train.py"), *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def test_bipedal_walker_csv_run_end_to_end(tmp_path):
+    run_dir = tmp_path / "run"
+    result = _run(["env=BipedalWalker-v3", *TINY, f"hydra.run.dir={run_dir}"], tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["frames"] == 60 and summary["updates"] == 41  # updates from frame 20 on
+    assert len(summary["eval_returns"]) == 2
+    scalars = run_dir / "cbdpi_BipedalWalker-v3" / "scalars"
+    for name in ("train/loss_critic", "train/loss_actor", "train/loss_vae", "eval/return", "perf/env_steps_per_s"):
+        assert (scalars / f"{name}.csv").stat().st_size > 0, name
+    assert (run_dir / "checkpoint.pt").exists() and not (run_dir / "checkpoint.pt.tmp").exists()
+    assert "critics: 2" in (run_dir / "config.yaml").read_text()
+
+
+def test_pendulum_wandb_offline_run(tmp_path):
+    run_dir = tmp_path / "run"
+    env = dict(os.environ, WANDB_SILENT="true")
+    env.pop("WANDB_API_KEY", None)
+    result = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "train.py"),
+            "env=Pendulum-v1",
+            *TINY,
+            "logger.backend=wandb",
+            f"hydra.run.dir={run_dir}",
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    offline_runs = list((run_dir / "wandb").glob("offline-run-*"))
+    assert len(offline_runs) == 1 and any(offline_runs[0].glob("*.wandb"))
+
+
+def test_multirun_sweep(tmp_path):
+    sweep_dir = tmp_path / "sweep"
+    result = _run(
+        ["-m", "env=Pendulum-v1", "critics=1,2", "seed=0,1", *TINY[1:], f"hydra.sweep.dir={sweep_dir}"], tmp_path
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    summaries = sorted(sweep_dir.glob("*/summary.json"))
+    assert len(summaries) == 4
+    configs = [OmegaConf.load(path.parent / "config.yaml") for path in summaries]
+    assert {(c.critics, c.seed) for c in configs} == {(c, s) for c in (1, 2) for s in (0, 1)}
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (["env.name=CartPole-v1"], r"env.name='CartPole-v1': the action space is .*discrete"),
+        (["env.name=NoSuchEnv-v9"], r"env.name='NoSuchEnv-v9': cannot create this environment"),
+        (["critics=0"], r"critics=0: needs at least 1 critic"),
+        (["replay_buffer.capacity=8"], r"replay_buffer.batch_size=16: is larger than replay_buffer.capacity=8"),
+        (["collector.total_frames=-5"], r"collector.total_frames=-5"),
+        (["loss.alpha=1.5"], r"loss.alpha=1.5"),
+        (["loss.actor_lambda=0"], r"loss.actor_lambda=0"),
+        (["loss.rho=-1"], r"loss.rho=-1"),
+        (["logger.backend=mlflow"], r"logger.backend='mlflow'"),
+        (["network.critic_hidden=[]"], r"network.critic_hidden=\[\]"),
+        (["env.constructor=torchrl.envs.NoSuchEnv"], r"env.constructor='torchrl.envs.NoSuchEnv'"),
+    ],
+)
+def test_bad_config_is_a_clear_error(tmp_path, overrides, message):
+    cfg = _compose(["env=Pendulum-v1", *TINY, *overrides])
+    with pytest.raises(ConfigError, match=message):
+        train(cfg, str(tmp_path))
+
+
+def test_unbounded_action_space_is_a_clear_error():
+    from torchrl.data import Unbounded
+
+    with pytest.raises(ConfigError, match="not a bounded|Bounded|bounded continuous"):
+        check_action_spec(Unbounded(shape=(2,)), "env.name='X'")
+
+
+def test_errors_are_one_line_on_the_command_line(tmp_path):
+    result = _run(["critics=0", f"hydra.run.dir={tmp_path}"], tmp_path, timeout=120)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines()[-1] == "cbdpi: error: critics=0: needs at least 1 critic"
+    assert "Traceback" not in result.stderr
+    result = _run(["env=NoSuchGroupOption", f"hydra.run.dir={tmp_path}"], tmp_path, timeout=120)
+    assert result.returncode != 0 and "Could not find 'env/NoSuchGroupOption'" in result.stderr
+    assert "Traceback" not in result.stderr
