@@ -65,7 +65,7 @@ def test_short_training_run_improves_on_an_easy_task():
     updater = CBDPIUpdater(loss, batch_size=32, critic_lr=2e-3, actor_lr=2e-3, vae_lr=2e-3, vae_gradient_steps=2)
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(10_000))
     before = _eval(env, actor)
-    collector = Collector(env, actor, frames_per_batch=1, total_frames=400, init_random_frames=100)
+    collector = Collector(env, actor, frames_per_batch=1, total_frames=300, init_random_frames=100)
     for data in collector:
         buffer.extend(data.reshape(-1))
         if len(buffer) >= 100:
@@ -74,4 +74,5 @@ def test_short_training_run_improves_on_an_easy_task():
     after = _eval(env, actor)
     # uniform actions score -2 * (1/3 + 1/3) = -1.33 on average; the greedy target is 0
     assert before < -0.9
+    print(f"deterministic return before {before:.3f}, after {after:.3f}")
     assert after > -0.35, (before, after)
