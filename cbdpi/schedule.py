@@ -117,9 +117,9 @@ class CBDPIUpdater:
                 obs.reshape(nc * n, -1), greedy.reshape(nc * n, -1), counter.reshape(nc * n, -1)
             )
 
-        self.num_updates += 1
         out = TensorDict(metrics)
         self._check_finite(out)
+        self.num_updates += 1
         return out
 
     def _fit_actor(self, obs, greedy, counter) -> torch.Tensor:
@@ -130,7 +130,7 @@ class CBDPIUpdater:
         for key, value in metrics.items():
             if key.startswith("loss") and not torch.isfinite(value).all() and not self._skipped(key):
                 raise NonFiniteLossError(
-                    f"{key} became {value.item()} at update {self.num_updates}: "
+                    f"{key} became {value.item()} during update {self.num_updates + 1}: "
                     "lower the learning rates or check rewards/observations for NaN"
                 )
 

@@ -54,3 +54,13 @@ def test_set_keys_renames():
 def test_a_batch_shared_by_all_critics_is_accepted():
     out = make_loss(num_critics=4)(_batch(shape=(8,)))
     assert torch.isfinite(out["loss_critic"])
+
+
+def test_a_nan_loss_stops_with_a_message_naming_the_term_and_update():
+    from cbdpi.schedule import CBDPIUpdater, NonFiniteLossError
+
+    loss = make_loss()
+    batch = _batch()
+    batch["next", "reward"][0, 0] = float("nan")
+    with pytest.raises(NonFiniteLossError, match=r"loss_critic became nan during update 1"):
+        CBDPIUpdater(loss, batch_size=8).update(batch)
