@@ -6,8 +6,11 @@ Wires the builders of ``cbdpi.builders`` together; the algorithm lives in ``cbdp
 from __future__ import annotations
 
 import json
+import math
 import os
+import signal
 import sys
+import threading
 import time
 
 import hydra
@@ -31,8 +34,15 @@ from cbdpi.evaluation import evaluate
 from cbdpi.schedule import NonFiniteLossError
 
 
+def _stop_on_sigterm(signum, frame):
+    # A cluster scheduler or `kill` ends the run the way Ctrl-C does: checkpoint, then exit.
+    raise KeyboardInterrupt
+
+
 def train(cfg: DictConfig, run_dir: str) -> dict:
     validate_config(cfg)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _stop_on_sigterm)
     tune_malloc()
     torch.manual_seed(cfg.seed)
     if cfg.threads:
@@ -91,7 +101,7 @@ def train(cfg: DictConfig, run_dir: str) -> dict:
             )
     except KeyboardInterrupt:
         interrupted = True
-        print(f"interrupted at frame {frames}: saving a checkpoint", file=sys.stderr)
+        print(f"cbdpi: interrupted at frame {frames}: saving a checkpoint", file=sys.stderr)
     finally:
         pbar.close()
         collector.shutdown()
@@ -103,11 +113,13 @@ def train(cfg: DictConfig, run_dir: str) -> dict:
             logger.log_scalar("eval/return", last_eval, step=frames)
     save_checkpoint(run_dir, loss, updater, frames)
     summary.update(
+        interrupted=interrupted,
         frames=frames,
         updates=updater.num_updates,
         seconds=time.perf_counter() - start,
-        last_eval_return=last_eval,
-        last_train_return=last_return,
+        # None, not NaN, where nothing was measured: summary.json stays strict JSON
+        last_eval_return=None if math.isnan(last_eval) else last_eval,
+        last_train_return=None if math.isnan(last_return) else last_return,
     )
     with open(os.path.join(run_dir, "summary.json"), "w") as f:
         json.dump(summary, f)
@@ -122,7 +134,7 @@ def main(cfg: DictConfig) -> float:
     except (ConfigError, NonFiniteLossError) as err:
         print(f"cbdpi: error: {err}", file=sys.stderr)
         sys.exit(2)
-    return summary["last_eval_return"]
+    return summary["last_eval_return"]  # the value a Hydra sweeper would optimise
 
 
 if __name__ == "__main__":

@@ -143,3 +143,29 @@ def test_errors_are_one_line_on_the_command_line(tmp_path):
     result = _run(["env=NoSuchGroupOption", f"hydra.run.dir={tmp_path}"], tmp_path, timeout=120)
     assert result.returncode != 0 and "Could not find 'env/NoSuchGroupOption'" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_sigterm_stops_the_run_with_a_checkpoint(tmp_path):
+    import signal
+    import time
+
+    run_dir = tmp_path / "run"
+    args = ["env=Pendulum-v1", *TINY, "collector.total_frames=100000", "eval.interval=0", f"hydra.run.dir={run_dir}"]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen(
+        [sys.executable, str(ROOT / "train.py"), *args],
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.time() + 120
+    while not (run_dir / "checkpoint.pt").exists() and time.time() < deadline:
+        time.sleep(0.5)  # the first periodic checkpoint (frame 40) shows the loop is running
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stderr[-2000:]
+    assert "cbdpi: interrupted at frame" in stderr
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["interrupted"] and 40 <= summary["frames"] < 100000
