@@ -59,8 +59,9 @@ def acceptance(p, s, a):
 
 def reference_update(loss: CBDPILoss, batch: TensorDictBase, noise: dict, steps: int = 10, lr: float = 1e-4):
     """One pass of Algorithm 1 on a ``[Nc, N]`` batch with the random draws of ``noise``
-    (``CBDPILoss.draw_noise``). Trains ``loss.vae`` in place; returns ``(a_slot, critics, actor)``:
-    the new Q^A slot index, each critic's trained Q^A tensors and the trained actor tensors."""
+    (``CBDPILoss.draw_noise``). Trains ``loss.vae`` in place; returns ``(a_slot, critics, actor,
+    intermediates)``: the new Q^A slot index, each critic's trained Q^A tensors, the trained
+    actor tensors, and the Eq. 4 targets, greedy actions and Eq. 5 targets it computed."""
     rho, alpha, gamma, lam = loss.critics.q_a.rho, loss.alpha, loss.gamma, loss.actor_lambda
     obs, act = batch["observation"], batch["action"]
     reward, next_obs = batch["next", "reward"][..., 0], batch["next", "observation"]
@@ -73,7 +74,7 @@ def reference_update(loss: CBDPILoss, batch: TensorDictBase, noise: dict, steps:
         loss.vae.loss(obs[0], act[0], noise["vae_eps"])[0].backward()
         vae_optim.step()
     a_slot = 1 - int(loss.critics.a_slot)  # "swap Q^A and Q^B"
-    critics, greedy = [], []
+    critics, greedy, eq4_targets, eq5_targets = [], [], [], []
     for i in range(num_critics):
         q_a = critic_tensors(loss.critics.slots[a_slot], i)
         q_b = critic_tensors(loss.critics.slots[1 - a_slot], i)
@@ -88,6 +89,7 @@ def reference_update(loss: CBDPILoss, batch: TensorDictBase, noise: dict, steps:
             uniform = noise["stabilize_actions"][0, i]
             s2, a2 = torch.cat([obs[i], obs[i]]), torch.cat([act[i], uniform])
             q2 = torch.cat([target, q_value(q_a, obs[i], uniform, rho)])
+            eq4_targets.append(target)
         optim = torch.optim.Adam(list(q_a.values()), lr=lr)
         for _ in range(steps):
             optim.zero_grad()
@@ -108,8 +110,10 @@ def reference_update(loss: CBDPILoss, batch: TensorDictBase, noise: dict, steps:
         with torch.no_grad():
             p = acceptance(actor, s2, a2)
             p_target = torch.cat([p[:n] + lam, p[n:] - lam]).clamp(0, 1)  # Eq. 5
+            eq5_targets.append(p_target)
         for _ in range(steps):
             actor_optim.zero_grad()
             ((acceptance(actor, s2, a2) - p_target) ** 2).mean().backward()
             actor_optim.step()
-    return a_slot, critics, actor
+    intermediates = {"eq4_targets": torch.stack(eq4_targets), "greedy": torch.stack(greedy), "eq5_targets": eq5_targets}
+    return a_slot, critics, actor, intermediates

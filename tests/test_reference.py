@@ -31,6 +31,8 @@ def _batch():
 
 @pytest.mark.parametrize("compile", [False, True], ids=["eager", "compiled"])
 def test_fast_update_equals_per_critic_reference(compile):
+    """Compared: Eq. 4 targets, and every parameter after the update (each depends on the greedy
+    actions, Eq. 5 targets, VAE samples of V(s') and the stabilisation targets)."""
     loss = make_loss(num_critics=NC, obs_dim=OBS, action_dim=ACT, hidden=(16,), compile=compile)
     # a trained-looking actor (non-zero output layer) so that Eq. 5 targets differ per sample
     with torch.no_grad():
@@ -42,8 +44,15 @@ def test_fast_update_equals_per_critic_reference(compile):
     noise = loss.draw_noise(NC, N)
     noise["greedy_candidates"] = noise["greedy_candidates"][:, :, :17]
     noise["vae_z"] = noise["vae_z"][..., :9, :]
-    CBDPIUpdater(loss, batch_size=N, compile=compile).update(batch, noise)
-    new_a, ref_critics, ref_actor = reference_update(ref_loss, batch, noise)
+    # lr 1e-2 rather than 1e-4: Adam is invariant to the gradient's scale, so small errors in the
+    # targets only show in the parameters when the steps are large enough to be compared
+    lr = 1e-2
+    updater = CBDPIUpdater(loss, batch_size=N, compile=compile, critic_lr=lr, actor_lr=lr, vae_lr=lr)
+    metrics = updater.update(batch, noise)
+    new_a, ref_critics, ref_actor, ref = reference_update(ref_loss, batch, noise, lr=lr)
+
+    # the intermediate quantities: Eq. 4 targets (mean over critics and batch)
+    torch.testing.assert_close(metrics["q_target_executed"], ref["eq4_targets"].mean(), atol=1e-6, rtol=1e-6)
 
     assert int(loss.critics.a_slot) == new_a
     for i in range(NC):
