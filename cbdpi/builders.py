@@ -8,6 +8,7 @@ from __future__ import annotations
 import ctypes
 import importlib
 import os
+import shutil
 import sys
 
 import torch
@@ -113,6 +114,23 @@ def make_env(env_cfg, seed: int, device="cpu") -> TransformedEnv:
     return env
 
 
+def compile_available(device: str = "cpu") -> bool:
+    """torch.compile on CPU generates C++: it needs a compiler (CXX, c++, g++ or clang++)."""
+    if device != "cpu":
+        return True
+    return bool(os.environ.get("CXX") and shutil.which(os.environ["CXX"])) or any(
+        shutil.which(name) for name in ("c++", "g++", "clang++")
+    )
+
+
+def resolve_compile(cfg) -> bool:
+    """``cfg.compile``, falling back to eager (with one warning line) where it cannot work."""
+    if cfg.compile and not compile_available():
+        print("cbdpi: warning: compile=true needs a C++ compiler and none was found; running eagerly", file=sys.stderr)
+        return False
+    return bool(cfg.compile)
+
+
 def make_agent(cfg, env: EnvBase) -> tuple[DiscriminatorActor, CBDPILoss]:
     """The acting policy and the loss module (critics, shared VAE), sized from the env's specs."""
     obs_dim = env.observation_spec["observation"].shape[-1]
@@ -148,7 +166,7 @@ def make_agent(cfg, env: EnvBase) -> tuple[DiscriminatorActor, CBDPILoss]:
         greedy_q=cfg.loss.greedy_q,
         stabilize=cfg.loss.stabilize,
         clip_actor_targets=cfg.loss.clip_actor_targets,
-        compile=cfg.compile,
+        compile=resolve_compile(cfg),
     )
     return actor, loss
 
@@ -166,7 +184,7 @@ def make_updater(cfg, loss: CBDPILoss) -> CBDPIUpdater:
         actor_lr=optim.actor_lr,
         vae_lr=optim.vae_lr,
         actor_update=upd.actor_update,
-        compile=cfg.compile,
+        compile=loss.compiled,
     )
 
 

@@ -169,3 +169,14 @@ def test_sigterm_stops_the_run_with_a_checkpoint(tmp_path):
     assert "cbdpi: interrupted at frame" in stderr
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["interrupted"] and 40 <= summary["frames"] < 100000
+
+
+def test_compile_falls_back_to_eager_without_a_cpp_compiler(monkeypatch, capsys):
+    from cbdpi.builders import resolve_compile
+
+    cfg = _compose(["env=Pendulum-v1", "compile=true"])
+    assert resolve_compile(cfg) is True  # gcc is on this machine (CI installs none and has it)
+    monkeypatch.setenv("PATH", str(tmp := ROOT / "no-such-dir"))
+    monkeypatch.delenv("CXX", raising=False)
+    assert not tmp.exists() and resolve_compile(cfg) is False
+    assert "compile=true needs a C++ compiler" in capsys.readouterr().err
