@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
+from omegaconf import OmegaConf
+
 
 class ConfigError(ValueError):
     """A setting is invalid. The message starts with the setting's dotted name."""
@@ -14,8 +16,41 @@ def _require(condition: bool, setting: str, message: str, value) -> None:
         raise ConfigError(f"{setting}={value!r}: {message}")
 
 
+NUMERIC_SETTINGS = (
+    "seed",
+    "replay_buffer.batch_size",
+    "replay_buffer.capacity",
+    "collector.total_frames",
+    "collector.frames_per_batch",
+    "collector.init_random_frames",
+    "schedule.updates_per_batch",
+    "schedule.training_iterations",
+    "schedule.critic_gradient_steps",
+    "schedule.actor_gradient_steps",
+    "schedule.vae_gradient_steps",
+    "optim.critic_lr",
+    "optim.actor_lr",
+    "optim.vae_lr",
+    "network.vae_latent",
+    "loss.alpha",
+    "loss.gamma",
+    "loss.actor_lambda",
+    "loss.rho",
+    "loss.num_greedy_samples",
+    "loss.num_vae_samples",
+    "actor.num_candidates",
+    "logger.log_interval",
+    "eval.interval",
+    "eval.episodes",
+    "checkpoint.interval",
+)
+
+
 def validate_config(cfg: Mapping) -> None:
     """Check every numeric setting before anything is built (cheap, no env needed)."""
+    for setting in NUMERIC_SETTINGS:
+        value = OmegaConf.select(cfg, setting)
+        _require(isinstance(value, int | float) and not isinstance(value, bool), setting, "must be a number", value)
     _require(isinstance(cfg.critics, int) and cfg.critics >= 1, "critics", "needs at least 1 critic", cfg.critics)
     rb, col, loss, upd = cfg.replay_buffer, cfg.collector, cfg.loss, cfg.schedule
     _require(rb.batch_size >= 1, "replay_buffer.batch_size", "must be >= 1", rb.batch_size)
@@ -51,6 +86,24 @@ def validate_config(cfg: Mapping) -> None:
             sizes,
         )
     _require(cfg.network.vae_latent >= 1, "network.vae_latent", "must be >= 1", cfg.network.vae_latent)
+    choices = {
+        "loss.greedy_q": (loss.greedy_q, ("min", "q_a")),
+        "actor.on_reject": (cfg.actor.on_reject, ("proportional", "best", "uniform")),
+        "schedule.actor_update": (upd.actor_update, ("sequential", "batched")),
+        "vae.kl_reduction": (cfg.vae.kl_reduction, ("mean", "sum")),
+    }
+    for setting, (value, allowed) in choices.items():
+        _require(value in allowed, setting, f"must be one of {allowed}", value)
+    clip = cfg.vae.latent_clip
+    _require(clip is None or clip > 0, "vae.latent_clip", "must be null or > 0", clip)
+    _require(cfg.threads is None or cfg.threads >= 1, "threads", "must be null or >= 1", cfg.threads)
+    _require(
+        cfg.checkpoint.interval >= 0,
+        "checkpoint.interval",
+        "must be >= 0 (0: only at the end)",
+        cfg.checkpoint.interval,
+    )
+    _require(cfg.logger.log_interval >= 1, "logger.log_interval", "must be >= 1", cfg.logger.log_interval)
     backends = ("csv", "wandb", "tensorboard", "none")
     _require(cfg.logger.backend in backends, "logger.backend", f"must be one of {backends}", cfg.logger.backend)
     _require(cfg.eval.interval >= 0, "eval.interval", "must be >= 0 (0 disables evaluation)", cfg.eval.interval)

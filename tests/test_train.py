@@ -120,6 +120,13 @@ def test_multirun_sweep(tmp_path):
         (["logger.backend=mlflow"], r"logger.backend='mlflow'"),
         (["network.critic_hidden=[]"], r"network.critic_hidden=\[\]"),
         (["env.constructor=torchrl.envs.NoSuchEnv"], r"env.constructor='torchrl.envs.NoSuchEnv'"),
+        (["replay_buffer.batch_size=big"], r"replay_buffer.batch_size='big': must be a number"),
+        (["loss.greedy_q=max"], r"loss.greedy_q='max': must be one of"),
+        (["actor.on_reject=retry"], r"actor.on_reject='retry': must be one of"),
+        (["schedule.actor_update=parallel"], r"schedule.actor_update='parallel': must be one of"),
+        (["vae.kl_reduction=max"], r"vae.kl_reduction='max': must be one of"),
+        (["vae.latent_clip=-1"], r"vae.latent_clip=-1"),
+        (["schedule.critic_gradient_steps=-1"], r"schedule.critic_gradient_steps=-1"),
     ],
 )
 def test_bad_config_is_a_clear_error(tmp_path, overrides, message):
