@@ -114,10 +114,8 @@ def make_env(env_cfg, seed: int, device="cpu") -> TransformedEnv:
     return env
 
 
-def compile_available(device: str = "cpu") -> bool:
+def compile_available() -> bool:
     """torch.compile on CPU generates C++: it needs a compiler (CXX, c++, g++ or clang++)."""
-    if device != "cpu":
-        return True
     return bool(os.environ.get("CXX") and shutil.which(os.environ["CXX"])) or any(
         shutil.which(name) for name in ("c++", "g++", "clang++")
     )

@@ -86,11 +86,17 @@ def validate_config(cfg: Mapping) -> None:
             sizes,
         )
     _require(cfg.network.vae_latent >= 1, "network.vae_latent", "must be >= 1", cfg.network.vae_latent)
+    # the allowed values are the ones the modules themselves accept
+    from cbdpi.actor import ON_REJECT
+    from cbdpi.loss import GREEDY_Q
+    from cbdpi.schedule import ACTOR_UPDATES
+    from cbdpi.vae import KL_REDUCTIONS
+
     choices = {
-        "loss.greedy_q": (loss.greedy_q, ("min", "q_a")),
-        "actor.on_reject": (cfg.actor.on_reject, ("proportional", "best", "uniform")),
-        "schedule.actor_update": (upd.actor_update, ("sequential", "batched")),
-        "vae.kl_reduction": (cfg.vae.kl_reduction, ("mean", "sum")),
+        "loss.greedy_q": (loss.greedy_q, GREEDY_Q),
+        "actor.on_reject": (cfg.actor.on_reject, ON_REJECT),
+        "schedule.actor_update": (upd.actor_update, ACTOR_UPDATES),
+        "vae.kl_reduction": (cfg.vae.kl_reduction, KL_REDUCTIONS),
     }
     for setting, (value, allowed) in choices.items():
         _require(value in allowed, setting, f"must be one of {allowed}", value)

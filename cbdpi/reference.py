@@ -60,8 +60,8 @@ def acceptance(p, s, a):
 def reference_update(loss: CBDPILoss, batch: TensorDictBase, noise: dict, steps: int = 10, lr: float = 1e-4):
     """One pass of Algorithm 1 on a ``[Nc, N]`` batch with the random draws of ``noise``
     (``CBDPILoss.draw_noise``). Trains ``loss.vae`` in place; returns ``(a_slot, critics, actor,
-    intermediates)``: the new Q^A slot index, each critic's trained Q^A tensors, the trained
-    actor tensors, and the Eq. 4 targets, greedy actions and Eq. 5 targets it computed."""
+    eq4_targets)``: the new Q^A slot index, each critic's trained Q^A tensors, the trained actor
+    tensors, and the Eq. 4 targets of the executed actions (``[Nc, N]``)."""
     rho, alpha, gamma, lam = loss.critics.q_a.rho, loss.alpha, loss.gamma, loss.actor_lambda
     obs, act = batch["observation"], batch["action"]
     reward, next_obs = batch["next", "reward"][..., 0], batch["next", "observation"]
@@ -74,7 +74,7 @@ def reference_update(loss: CBDPILoss, batch: TensorDictBase, noise: dict, steps:
         loss.vae.loss(obs[0], act[0], noise["vae_eps"])[0].backward()
         vae_optim.step()
     a_slot = 1 - int(loss.critics.a_slot)  # "swap Q^A and Q^B"
-    critics, greedy, eq4_targets, eq5_targets = [], [], [], []
+    critics, greedy, eq4_targets = [], [], []
     for i in range(num_critics):
         q_a = critic_tensors(loss.critics.slots[a_slot], i)
         q_b = critic_tensors(loss.critics.slots[1 - a_slot], i)
@@ -110,10 +110,8 @@ def reference_update(loss: CBDPILoss, batch: TensorDictBase, noise: dict, steps:
         with torch.no_grad():
             p = acceptance(actor, s2, a2)
             p_target = torch.cat([p[:n] + lam, p[n:] - lam]).clamp(0, 1)  # Eq. 5
-            eq5_targets.append(p_target)
         for _ in range(steps):
             actor_optim.zero_grad()
             ((acceptance(actor, s2, a2) - p_target) ** 2).mean().backward()
             actor_optim.step()
-    intermediates = {"eq4_targets": torch.stack(eq4_targets), "greedy": torch.stack(greedy), "eq5_targets": eq5_targets}
-    return a_slot, critics, actor, intermediates
+    return a_slot, critics, actor, torch.stack(eq4_targets)

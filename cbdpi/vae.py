@@ -16,6 +16,7 @@ from cbdpi.stacked import StackedStateInputMLP
 
 # Clamp of log sigma^2, as BCQ clamps log sigma to [-4, 15]: keeps exp() finite early on.
 LOG_VAR_MIN, LOG_VAR_MAX = -8.0, 30.0
+KL_REDUCTIONS = ("mean", "sum")
 
 
 class ConditionalVAE(nn.Module):
@@ -41,8 +42,8 @@ class ConditionalVAE(nn.Module):
         latent_clip: float | None = None,
     ):
         super().__init__()
-        if kl_reduction not in ("mean", "sum"):
-            raise ValueError(f"vae.kl_reduction must be 'mean' or 'sum', got {kl_reduction!r}")
+        if kl_reduction not in KL_REDUCTIONS:
+            raise ValueError(f"vae.kl_reduction must be one of {KL_REDUCTIONS}, got {kl_reduction!r}")
         self.action_box = action_box
         self.latent_dim = latent_dim
         self.kl_weight = kl_weight

@@ -49,10 +49,10 @@ def test_fast_update_equals_per_critic_reference(compile):
     lr = 1e-2
     updater = CBDPIUpdater(loss, batch_size=N, compile=compile, critic_lr=lr, actor_lr=lr, vae_lr=lr)
     metrics = updater.update(batch, noise)
-    new_a, ref_critics, ref_actor, ref = reference_update(ref_loss, batch, noise, lr=lr)
+    new_a, ref_critics, ref_actor, ref_eq4_targets = reference_update(ref_loss, batch, noise, lr=lr)
 
     # the intermediate quantities: Eq. 4 targets (mean over critics and batch)
-    torch.testing.assert_close(metrics["q_target_executed"], ref["eq4_targets"].mean(), atol=1e-6, rtol=1e-6)
+    torch.testing.assert_close(metrics["q_target_executed"], ref_eq4_targets.mean(), atol=1e-6, rtol=1e-6)
 
     assert int(loss.critics.a_slot) == new_a
     for i in range(NC):
