@@ -1,6 +1,7 @@
 """Continuous BDPI training: ``python train.py env=BipedalWalker-v3 critics=16``.
 
 Wires the builders of ``cbdpi.builders`` together; the algorithm lives in ``cbdpi/``.
+``python train.py resume=<run dir>`` continues a run from its last checkpoint.
 """
 
 from __future__ import annotations
@@ -8,14 +9,17 @@ from __future__ import annotations
 import json
 import math
 import os
+import random
 import signal
 import sys
 import threading
 import time
 
 import hydra
+import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
@@ -26,12 +30,22 @@ from cbdpi.builders import (
     make_logger,
     make_replay_buffer,
     make_updater,
+    resolve_device,
     tune_malloc,
 )
-from cbdpi.checkpoint import save_checkpoint
-from cbdpi.errors import ConfigError, validate_config
+from cbdpi.checkpoint import load_checkpoint, rewind_csv_logs, rng_state, save_checkpoint, set_rng_state
+from cbdpi.env_state import env_state, restore_env, restore_rng_only
+from cbdpi.errors import ConfigError, resume_config, validate_config
 from cbdpi.evaluation import evaluate
+from cbdpi.guard import NonFiniteGuard
 from cbdpi.schedule import NonFiniteLossError
+
+# hydra.run.dir of a resumed run is the run's own directory (conf/config.yaml), and Hydra's
+# bookkeeping of the resume goes to .hydra/resume-<time>, so the original .hydra/ stays intact.
+OmegaConf.register_new_resolver("run_dir", lambda resume, fresh: fresh if resume is None else resume, replace=True)
+OmegaConf.register_new_resolver(
+    "hydra_subdir", lambda resume, now: ".hydra" if resume is None else f".hydra/resume-{now}", replace=True
+)
 
 
 def _stop_on_sigterm(signum, frame):
@@ -39,98 +53,183 @@ def _stop_on_sigterm(signum, frame):
     raise KeyboardInterrupt
 
 
-def train(cfg: DictConfig, run_dir: str) -> dict:
+def _collector_state(collector) -> dict | None:
+    # The carrier is the tensordict the collector steps from; an exact resume puts the replayed
+    # env's tensordict there (TorchRL itself starts a new episode on load_state_dict).
+    return getattr(collector, "_carrier", None)
+
+
+def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
     validate_config(cfg)
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _stop_on_sigterm)
     tune_malloc()
     torch.manual_seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    random.seed(cfg.seed)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
+    device = resolve_device(cfg.device)
 
     env = make_env(cfg.env, cfg.seed)
-    eval_env = make_env(cfg.env, cfg.seed + 10_000)
-    actor, loss = make_agent(cfg, env)
+    eval_env = make_env(cfg.env, cfg.seed + 10_000, num_envs=1)
+    actor, loss = make_agent(cfg, env, device)
     updater = make_updater(cfg, loss)
-    replay_buffer = make_replay_buffer(cfg, run_dir)
-    collector = make_collector(cfg, env, actor)
-    logger = make_logger(cfg, run_dir)
+    replay_buffer = make_replay_buffer(cfg, run_dir, env)
+    progress = {"frames": 0, "last_log": 0, "last_return": float("nan"), "last_eval": float("nan")}
+    progress.update(eval_returns=[], seconds=0.0, wandb_id=None)
+    saved = None
+    if resume:
+        saved = load_checkpoint(run_dir, replay_buffer)
+        if saved["frames"] >= cfg.collector.total_frames:
+            raise ConfigError(
+                f"resume={run_dir!r}: this run already finished ({saved['frames']} of "
+                f"{cfg.collector.total_frames} frames); pass collector.total_frames=<more> to extend it"
+            )
+        loss.load_state_dict(saved["loss"])
+        updater.load_state_dict(saved["updater"])
+        progress.update(saved["progress"])
+    collector = make_collector(cfg, env, actor, progress["frames"], device)
+    if saved is not None:
+        _restore_envs(collector, env, eval_env, saved)
+        rewind_csv_logs(os.path.join(run_dir, cfg.logger.exp_name), saved["frames"])
+        set_rng_state(saved["rng"])  # last: building everything above drew random numbers
+    logger = make_logger(cfg, run_dir, progress["wandb_id"])
+    if cfg.logger.backend == "wandb":
+        progress["wandb_id"] = logger.experiment.id
     OmegaConf.save(cfg, os.path.join(run_dir, "config.yaml"), resolve=True)
 
-    frames, last_return, last_eval, summary = 0, float("nan"), float("nan"), {}
-    start, last_log, interrupted = time.perf_counter(), 0, False
-    pbar = tqdm(total=cfg.collector.total_frames, desc="frames", dynamic_ncols=True, disable=None)
+    def checkpoint(learning_state=None):
+        state = learning_state or {"loss": loss.state_dict(), "updater": updater.state_dict(), "rng": rng_state()}
+        progress["seconds"] = seconds_before + time.perf_counter() - start
+        return save_checkpoint(
+            run_dir,
+            {
+                **state,
+                "frames": progress["frames"],
+                "progress": dict(progress),
+                "env": env_state(env),
+                "eval_env": env_state(eval_env),
+            },
+            replay_buffer,
+        )
+
+    guard = NonFiniteGuard()
+    frames, first_frames, interrupted, failure = progress["frames"], progress["frames"], False, None
+    start, seconds_before = time.perf_counter(), progress["seconds"]
+    pbar = tqdm(total=cfg.collector.total_frames, initial=frames, desc="frames", dynamic_ncols=True, disable=None)
     try:
         for data in collector:
             data = data.reshape(-1)
             replay_buffer.extend(data)
             frames += data.numel()
+            progress["frames"] = frames
             pbar.update(data.numel())
 
             metrics = {}
             done = data["next", "done"].squeeze(-1)
             if done.any():
-                last_return = data["next", "episode_reward"][done].mean().item()
-                metrics["train/episode_return"] = last_return
+                progress["last_return"] = data["next", "episode_reward"][done].mean().item()
+                metrics["train/episode_return"] = progress["last_return"]
             learning = frames >= cfg.collector.init_random_frames and len(replay_buffer) >= updater.batch_size
             if learning:
                 for _ in range(cfg.schedule.updates_per_batch):
+                    guard.remember({"loss": loss.state_dict(), "updater": updater.state_dict(), "rng": rng_state()})
                     update_metrics = updater.update(updater.sample(replay_buffer))
-            if learning and frames - last_log >= cfg.logger.log_interval:
-                elapsed = time.perf_counter() - start
+                    guard.check(loss, updater.num_updates)
+                if cfg.collector.num_collectors > 1:
+                    collector.update_policy_weights_()
+            elapsed = time.perf_counter() - start
+            if learning and frames - progress["last_log"] >= cfg.logger.log_interval:
                 metrics.update({f"train/{k}": v.item() for k, v in update_metrics.items()})
                 metrics.update(
                     {
                         "train/updates": updater.num_updates,
-                        "perf/env_steps_per_s": frames / elapsed,
-                        "perf/updates_per_s": updater.num_updates / elapsed,
+                        "perf/env_steps_per_s": (frames - first_frames) / elapsed,
+                        "perf/updates_per_s": updater.num_updates / (seconds_before + elapsed),
                     }
                 )
-                last_log = frames
+                progress["last_log"] = frames
             if cfg.eval.interval and frames % cfg.eval.interval < data.numel():
-                last_eval = evaluate(eval_env, actor, cfg.eval.episodes)
-                metrics["eval/return"] = last_eval
-                summary.setdefault("eval_returns", []).append([frames, last_eval])
+                progress["last_eval"] = _evaluate(cfg, eval_env, actor, frames)
+                metrics["eval/return"] = progress["last_eval"]
+                progress["eval_returns"].append([frames, progress["last_eval"]])
             if logger is not None:
                 for key, value in metrics.items():
                     logger.log_scalar(key, value, step=frames)
             if cfg.checkpoint.interval and frames % cfg.checkpoint.interval < data.numel():
-                save_checkpoint(run_dir, loss, updater, frames)
+                checkpoint()
             pbar.set_postfix(
-                ret=f"{last_return:.1f}", eval=f"{last_eval:.1f}", sps=f"{frames / (time.perf_counter() - start):.1f}"
+                ret=f"{progress['last_return']:.1f}",
+                eval=f"{progress['last_eval']:.1f}",
+                sps=f"{(frames - first_frames) / elapsed:.2f}",
+                ups=f"{updater.num_updates / (seconds_before + elapsed):.2f}",
             )
     except KeyboardInterrupt:
         interrupted = True
         print(f"cbdpi: interrupted at frame {frames}: saving a checkpoint", file=sys.stderr)
+    except NonFiniteLossError as err:
+        failure = err
     finally:
         pbar.close()
         collector.shutdown()
-    evaluated = summary.get("eval_returns", [[None]])[-1][0] == frames
+    if failure is not None:
+        # the state from before the update that produced the NaN/inf, so nothing good is lost
+        folder = checkpoint(guard.last_good)
+        raise NonFiniteLossError(f"{failure}; the last good state is saved in {folder}")
+    evaluated = progress["eval_returns"] and progress["eval_returns"][-1][0] == frames
     if cfg.eval.interval and frames and not evaluated and not interrupted:
-        last_eval = evaluate(eval_env, actor, cfg.eval.episodes)
-        summary.setdefault("eval_returns", []).append([frames, last_eval])
+        progress["last_eval"] = _evaluate(cfg, eval_env, actor, frames)
+        progress["eval_returns"].append([frames, progress["last_eval"]])
         if logger is not None:
-            logger.log_scalar("eval/return", last_eval, step=frames)
-    save_checkpoint(run_dir, loss, updater, frames)
-    summary.update(
-        interrupted=interrupted,
-        frames=frames,
-        updates=updater.num_updates,
-        seconds=time.perf_counter() - start,
+            logger.log_scalar("eval/return", progress["last_eval"], step=frames)
+    checkpoint()
+    last_eval, last_return = progress["last_eval"], progress["last_return"]
+    summary = {
+        "eval_returns": progress["eval_returns"],
+        "interrupted": interrupted,
+        "frames": frames,
+        "updates": updater.num_updates,
+        "seconds": progress["seconds"],
         # None, not NaN, where nothing was measured: summary.json stays strict JSON
-        last_eval_return=None if math.isnan(last_eval) else last_eval,
-        last_train_return=None if math.isnan(last_return) else last_return,
-    )
+        "last_eval_return": None if math.isnan(last_eval) else last_eval,
+        "last_train_return": None if math.isnan(last_return) else last_return,
+    }
     with open(os.path.join(run_dir, "summary.json"), "w") as f:
         json.dump(summary, f)
     return summary
 
 
+def _evaluate(cfg, eval_env, actor, frames: int) -> float:
+    # Evaluation draws its own random numbers: how often a run evaluates never changes training.
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(cfg.seed + 10_000 + frames)
+        return evaluate(eval_env, actor, cfg.eval.episodes)
+
+
+def _restore_envs(collector, env, eval_env, saved: dict) -> None:
+    carrier = _collector_state(collector)
+    if saved["env"] is not None and carrier is not None:
+        carrier.update(restore_env(env, saved["env"]))
+    else:
+        print("cbdpi: warning: this env cannot be restored mid-episode; resuming with a new episode", file=sys.stderr)
+    if saved["eval_env"] is not None:
+        restore_rng_only(eval_env, saved["eval_env"])
+
+
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> float:
-    run_dir = HydraConfig.get().runtime.output_dir
+    hydra_cfg = HydraConfig.get()
+    resuming = cfg.resume is not None
     try:
-        summary = train(cfg, run_dir)
+        if resuming:
+            run_dir = os.path.abspath(cfg.resume)
+            cfg = resume_config(cfg, run_dir, hydra_cfg.overrides.task)
+        else:
+            run_dir = hydra_cfg.runtime.output_dir
+            if hydra_cfg.mode == RunMode.MULTIRUN and cfg.logger.wandb.group is None:
+                cfg.logger.wandb.group = hydra_cfg.sweep.dir  # jobs of one sweep, grouped in wandb
+        summary = train(cfg, run_dir, resume=resuming)
     except (ConfigError, NonFiniteLossError) as err:
         print(f"cbdpi: error: {err}", file=sys.stderr)
         sys.exit(2)

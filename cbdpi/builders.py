@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import ctypes
+import functools
 import importlib
 import os
 import shutil
@@ -17,11 +18,15 @@ from torchrl.collectors import Collector
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.tensor_specs import Bounded, Composite
 from torchrl.envs import (
+    CatTensors,
     Compose,
     DoubleToFloat,
     EnvBase,
+    EnvCreator,
     InitTracker,
+    ParallelEnv,
     RewardSum,
+    SerialEnv,
     StepCounter,
     TransformedEnv,
 )
@@ -31,6 +36,7 @@ from torchrl.record.loggers import get_logger
 from cbdpi.actor import DiscriminatorActor, DiscriminatorNetwork
 from cbdpi.box import ActionBox
 from cbdpi.critics import CriticEnsemble
+from cbdpi.env_state import EpisodeReplay
 from cbdpi.errors import ConfigError
 from cbdpi.loss import CBDPILoss
 from cbdpi.schedule import CBDPIUpdater
@@ -93,25 +99,55 @@ def check_action_spec(action_spec, where: str = "action_spec") -> None:
         raise ConfigError(f"{where}: expected a flat action vector, got shape {tuple(action_spec.shape)}")
 
 
-def make_env(env_cfg, seed: int, device="cpu") -> TransformedEnv:
-    """Env with TorchRL transforms: episode init flags, step counts, float32, episode returns."""
-    env = TransformedEnv(
-        make_base_env(env_cfg, device),
-        Compose(
-            InitTracker(),
-            StepCounter(max_steps=env_cfg.get("max_episode_steps")),
-            DoubleToFloat(),
-            RewardSum(),
-        ),
-    )
+def make_env(env_cfg, seed: int, num_envs: int | None = None) -> TransformedEnv:
+    """Env with TorchRL transforms: episode init flags, step counts, float32, episode returns.
+
+    ``env.num_envs`` > 1 batches copies of the env (``SerialEnv``, or ``ParallelEnv`` with
+    ``env.parallel``: one process each); ``env.observation_keys`` concatenates several
+    observation entries (e.g. DeepMind Control's ``position``/``velocity``) into ``observation``.
+    """
+    num_envs = env_cfg.get("num_envs", 1) if num_envs is None else num_envs
+    if num_envs == 1:
+        base = make_base_env(env_cfg)
+    else:
+        make_base_env(env_cfg).close()  # errors from this process, in one line, not from a worker
+        batched = ParallelEnv if env_cfg.get("parallel", False) else SerialEnv
+        base = batched(num_envs, EnvCreator(functools.partial(make_base_env, env_cfg)))
+    transforms = [EpisodeReplay()]  # what exact resume needs (cbdpi/env_state.py)
+    observation_keys = env_cfg.get("observation_keys")
+    if observation_keys:
+        missing = [k for k in observation_keys if k not in base.observation_spec.keys()]
+        if missing:
+            raise ConfigError(
+                f"env.observation_keys={list(observation_keys)}: {missing} not among the env's "
+                f"observations {list(base.observation_spec.keys())}"
+            )
+        transforms.append(CatTensors(list(observation_keys), out_key="observation", del_keys=False))
+    transforms += [InitTracker(), StepCounter(max_steps=env_cfg.get("max_episode_steps")), DoubleToFloat(), RewardSum()]
+    env = TransformedEnv(base, Compose(*transforms))
     env.set_seed(seed)
     obs_spec = env.observation_spec.get("observation", None)
-    if obs_spec is None or len(obs_spec.shape) != 1:
+    if obs_spec is None or len(obs_spec.shape) - len(env.batch_size) != 1:
         raise ConfigError(
             f"env.name={env_cfg.name!r}: needs a flat vector 'observation' entry, "
-            f"got {list(env.observation_spec.keys())}"
+            f"got {list(env.observation_spec.keys())} (list the entries to join in env.observation_keys)"
         )
     return env
+
+
+def resolve_device(name: str) -> torch.device:
+    """``auto``: the GPU where there is one, else the CPU; ``cuda`` without a GPU is an error."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except RuntimeError:
+        raise ConfigError(f"device={name!r}: not a device (auto, cpu, cuda or cuda:N)") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"device={name!r}: CUDA is not available on this machine (use device=cpu or auto)")
+    if device.type not in ("cpu", "cuda"):
+        raise ConfigError(f"device={name!r}: only cpu and cuda are supported")
+    return device
 
 
 def compile_available() -> bool:
@@ -129,7 +165,7 @@ def resolve_compile(cfg) -> bool:
     return bool(cfg.compile)
 
 
-def make_agent(cfg, env: EnvBase) -> tuple[DiscriminatorActor, CBDPILoss]:
+def make_agent(cfg, env: EnvBase, device: torch.device | str = "cpu") -> tuple[DiscriminatorActor, CBDPILoss]:
     """The acting policy and the loss module (critics, shared VAE), sized from the env's specs."""
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_spec = env.action_spec
@@ -166,7 +202,7 @@ def make_agent(cfg, env: EnvBase) -> tuple[DiscriminatorActor, CBDPILoss]:
         clip_actor_targets=cfg.loss.clip_actor_targets,
         compile=resolve_compile(cfg),
     )
-    return actor, loss
+    return actor.to(device), loss.to(device)
 
 
 def make_updater(cfg, loss: CBDPILoss) -> CBDPIUpdater:
@@ -186,32 +222,76 @@ def make_updater(cfg, loss: CBDPILoss) -> CBDPIUpdater:
     )
 
 
-def make_collector(cfg, env: EnvBase, actor: DiscriminatorActor) -> Collector:
-    """TorchRL collector running the discriminator actor (uniform random for the warm-up frames)."""
+def make_collector(cfg, env: EnvBase, actor, frames_done: int = 0, device: torch.device | str = "cpu") -> Collector:
+    """TorchRL collector running the actor (uniform random for the warm-up frames).
+
+    ``frames_done``: frames a resumed run has already collected (the collector then runs the rest,
+    and its warm-up is what remains of it). ``collector.num_collectors`` > 1 runs that many
+    collector processes (TorchRL's process backend), each with its own env copies, synchronously.
+    """
     col = cfg.collector
-    return Collector(
-        env,
-        actor,
+    options = dict(
         frames_per_batch=col.frames_per_batch,
-        total_frames=col.total_frames,
-        init_random_frames=col.init_random_frames,
+        total_frames=col.total_frames - frames_done,
+        init_random_frames=max(0, col.init_random_frames - frames_done),
         exploration_type=ExplorationType.RANDOM,
     )
+    if torch.device(device).type != "cpu":
+        options.update(policy_device=device, env_device="cpu", storing_device="cpu")
+    if col.num_collectors == 1:
+        return Collector(env, actor, **options)
+    env_factory = EnvCreator(functools.partial(make_env, cfg.env, cfg.seed))
+    collector = Collector(env_factory, actor, num_collectors=col.num_collectors, sync=True, **options)
+    collector.set_seed(cfg.seed)  # distinct seeds per process
+    return collector
 
 
-def make_replay_buffer(cfg, scratch_dir: str | None = None) -> TensorDictReplayBuffer:
+def replay_buffer_bytes(env: EnvBase, capacity: int) -> int:
+    """Memory a full buffer takes: one transition of ``env`` (with its ``next`` entries) x capacity."""
+    transition = env.fake_tensordict()
+    size = sum(t.element_size() * t.numel() for t in transition.values(True, True) if isinstance(t, torch.Tensor))
+    return int(size / max(1, env.batch_size.numel()) * capacity)
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new process (``MemAvailable``), None where unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+def make_replay_buffer(cfg, scratch_dir: str | None = None, env: EnvBase | None = None) -> TensorDictReplayBuffer:
     """Uniform replay over a lazily allocated storage (memory-mapped under ``scratch_dir`` if
-    ``replay_buffer.memmap``)."""
+    ``replay_buffer.memmap``). Given ``env``, first checks that a full buffer fits in the memory
+    (or the disk, for memmap) this machine has: a clear error at start, not an OOM kill hours later."""
     rb = cfg.replay_buffer
-    if rb.memmap:
-        storage = LazyMemmapStorage(rb.capacity, scratch_dir=os.path.join(scratch_dir or ".", "replay_buffer"))
-    else:
-        storage = LazyTensorStorage(rb.capacity)
+    scratch = os.path.join(scratch_dir or ".", "replay_buffer")
+    if env is not None:
+        need = replay_buffer_bytes(env, rb.capacity)
+        if rb.memmap:
+            os.makedirs(scratch_dir or ".", exist_ok=True)
+            have, what = shutil.disk_usage(scratch_dir or ".").free, "free disk space"
+        else:
+            have, what = available_memory(), "available memory"
+        if have is not None and need > 0.8 * have:
+            hint = "lower it" + ("" if rb.memmap else " or set replay_buffer.memmap=true (disk storage)")
+            raise ConfigError(
+                f"replay_buffer.capacity={rb.capacity}: a full buffer needs {need / 2**30:.1f} GiB "
+                f"and this machine has {have / 2**30:.1f} GiB of {what}; {hint}"
+            )
+    storage = LazyMemmapStorage(rb.capacity, scratch_dir=scratch) if rb.memmap else LazyTensorStorage(rb.capacity)
     return TensorDictReplayBuffer(storage=storage)
 
 
-def make_logger(cfg, log_dir: str):
-    """A TorchRL logger under the run directory; wandb runs offline unless ``logger.wandb.mode``."""
+def make_logger(cfg, log_dir: str, wandb_id: str | None = None):
+    """A TorchRL logger under the run directory; wandb runs offline unless ``logger.wandb.mode``.
+
+    ``wandb_id``: the id of the wandb run a resumed run continues."""
     backend = cfg.logger.backend
     if backend == "none":
         return None
@@ -222,7 +302,9 @@ def make_logger(cfg, log_dir: str):
             "mode": wb.mode,  # passed to wandb.init: "offline" never touches the network
             "offline": wb.mode == "offline",
             "project": wb.project,
-            "group": wb.group,
+            "group": wb.group,  # train.py sets it to the sweep's directory for multirun jobs
             "config": OmegaConf.to_container(cfg, resolve=True),
         }
+        if wandb_id is not None:
+            kwargs["wandb_kwargs"].update(id=wandb_id, resume="allow")
     return get_logger(backend, logger_name=log_dir, experiment_name=cfg.logger.exp_name, **kwargs)

@@ -43,6 +43,8 @@ NUMERIC_SETTINGS = (
     "eval.interval",
     "eval.episodes",
     "checkpoint.interval",
+    "env.num_envs",
+    "collector.num_collectors",
 )
 
 
@@ -114,3 +116,59 @@ def validate_config(cfg: Mapping) -> None:
     _require(cfg.logger.backend in backends, "logger.backend", f"must be one of {backends}", cfg.logger.backend)
     _require(cfg.eval.interval >= 0, "eval.interval", "must be >= 0 (0 disables evaluation)", cfg.eval.interval)
     _require(cfg.eval.episodes >= 1, "eval.episodes", "must be >= 1", cfg.eval.episodes)
+    env, num_envs = cfg.env, cfg.env.num_envs
+    _require(num_envs >= 1, "env.num_envs", "must be >= 1", num_envs)
+    _require(col.num_collectors >= 1, "collector.num_collectors", "must be >= 1", col.num_collectors)
+    per_batch = num_envs * col.num_collectors
+    _require(
+        col.frames_per_batch % per_batch == 0,
+        "collector.frames_per_batch",
+        f"must be a multiple of env.num_envs x collector.num_collectors = {per_batch} (one step of every env)",
+        col.frames_per_batch,
+    )
+    keys = env.get("observation_keys")
+    _require(keys is None or len(keys) >= 1, "env.observation_keys", "must be null or a non-empty list", keys)
+    _require(isinstance(cfg.device, str), "device", "must be auto, cpu, cuda or cuda:N", cfg.device)
+    resume = cfg.get("resume")
+    _require(resume is None or isinstance(resume, str), "resume", "must be a run directory", resume)
+
+
+# Settings a resumed run may change: how long it runs and how it uses the machine. Anything else
+# would make the resumed run a different experiment than the one its checkpoint belongs to.
+RESUME_OVERRIDES = (
+    "resume",
+    "collector.total_frames",
+    "threads",
+    "compile",
+    "device",
+    "checkpoint.interval",
+    "eval.interval",
+    "eval.episodes",
+)
+
+
+def resume_config(cfg: Mapping, run_dir: str, overrides: list[str]):
+    """The configuration of the run in ``run_dir`` (its saved ``config.yaml``), with the command
+    line's ``overrides`` applied where they are in ``RESUME_OVERRIDES``; a clear error otherwise."""
+    import os
+
+    given = cfg.resume
+    if not os.path.isdir(run_dir):
+        raise ConfigError(f"resume={given!r}: no such directory")
+    path = os.path.join(run_dir, "config.yaml")
+    if not os.path.isfile(path):
+        raise ConfigError(f"resume={given!r}: this directory holds no cbdpi run (no config.yaml)")
+    try:
+        saved = OmegaConf.load(path)
+    except Exception as err:
+        raise ConfigError(f"resume={given!r}: config.yaml is unreadable ({str(err).splitlines()[0]})") from None
+    for override in overrides:
+        key = override.split("=", 1)[0].lstrip("+~")
+        if key.startswith("hydra"):
+            continue
+        if key not in RESUME_OVERRIDES:
+            allowed = ", ".join(RESUME_OVERRIDES[1:])
+            raise ConfigError(f"{key}: cannot change when resuming (resume={given!r}); only {allowed} can")
+        if key != "resume":
+            OmegaConf.update(saved, key, OmegaConf.select(cfg, key), force_add=True)
+    return saved

@@ -3,16 +3,27 @@
 defaults:
   - _self_
   - env: BipedalWalker-v3   # after _self_: an env file overrides the defaults below
+  - algo: cbdpi             # cbdpi | sac (the baseline); last, so it sets its own buffer/batch
 
 critics: 16            # Nc, number of critics (4.2: 16)
 seed: 0
 compile: true          # torch.compile the candidate evaluations and the training losses
 threads: null          # torch intra-op threads (null: torch's default, one per core)
+device: auto           # auto (cuda if there is a GPU) | cpu | cuda | cuda:N
+resume: null           # a run directory: continue that run from its last checkpoint
+
+env:                   # the env file (conf/env/) gives name/constructor/kwargs
+  num_envs: 1          # >1: that many copies per collector (SerialEnv, or ParallelEnv if parallel)
+  parallel: false
+  observation_keys: null  # entries to concatenate into "observation" (e.g. DeepMind Control)
+  max_episode_steps: null
+  kwargs: {}
 
 collector:
   total_frames: 1_000_000
   frames_per_batch: 1  # env steps collected between updates (the paper updates every step)
   init_random_frames: 1000   # uniform-random warm-up steps (the paper gives none; 10)
+  num_collectors: 1    # >1: that many collector processes (TorchRL's process backend)
 
 replay_buffer:
   capacity: 1_000_000  # 4.2: at most 1M experiences
@@ -73,11 +84,12 @@ eval:
   episodes: 5
 
 checkpoint:
-  interval: 50_000       # frames between checkpoints (0: only at the end)
+  interval: 50_000       # frames between checkpoints (0: only at the end and on SIGINT/SIGTERM)
 
 hydra:
-  run:
-    dir: outputs/${env.name}/${now:%Y-%m-%d_%H-%M-%S}
+  run:  # a resumed run continues in its own directory (train.py's resolvers)
+    dir: ${run_dir:${resume},outputs/${env.name}/${now:%Y-%m-%d_%H-%M-%S}}
+  output_subdir: ${hydra_subdir:${resume},${now:%Y-%m-%d_%H-%M-%S}}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}   # each job's overrides: <subdir>/.hydra/overrides.yaml

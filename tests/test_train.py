@@ -11,11 +11,11 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from cbdpi.builders import check_action_spec
+from cbdpi.checkpoint import latest_checkpoint
 from cbdpi.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from train import train  # noqa: E402
 
 TINY = [
     "critics=2",
@@ -66,7 +66,8 @@ def test_bipedal_walker_csv_run_end_to_end(tmp_path):
     scalars = run_dir / "cbdpi_BipedalWalker-v3" / "scalars"
     for name in ("train/loss_critic", "train/loss_actor", "train/loss_vae", "eval/return", "perf/env_steps_per_s"):
         assert (scalars / f"{name}.csv").stat().st_size > 0, name
-    assert (run_dir / "checkpoint.pt").exists() and not (run_dir / "checkpoint.pt.tmp").exists()
+    assert latest_checkpoint(str(run_dir)).endswith("000000060")  # the final one; older ones removed
+    assert sorted(os.listdir(run_dir / "checkpoints")) == ["000000060", "LATEST"]
     assert "critics: 2" in (run_dir / "config.yaml").read_text()
 
 
@@ -106,35 +107,6 @@ def test_multirun_sweep(tmp_path):
     assert {(c.critics, c.seed) for c in configs} == {(c, s) for c in (1, 2) for s in (0, 1)}
 
 
-@pytest.mark.parametrize(
-    "overrides, message",
-    [
-        (["env.name=CartPole-v1"], r"env.name='CartPole-v1': the action space is .*discrete"),
-        (["env.name=NoSuchEnv-v9"], r"env.name='NoSuchEnv-v9': cannot create this environment"),
-        (["critics=0"], r"critics=0: needs at least 1 critic"),
-        (["replay_buffer.capacity=8"], r"replay_buffer.batch_size=16: is larger than replay_buffer.capacity=8"),
-        (["collector.total_frames=-5"], r"collector.total_frames=-5"),
-        (["loss.alpha=1.5"], r"loss.alpha=1.5"),
-        (["loss.actor_lambda=0"], r"loss.actor_lambda=0"),
-        (["loss.rho=-1"], r"loss.rho=-1"),
-        (["logger.backend=mlflow"], r"logger.backend='mlflow'"),
-        (["network.critic_hidden=[]"], r"network.critic_hidden=\[\]"),
-        (["env.constructor=torchrl.envs.NoSuchEnv"], r"env.constructor='torchrl.envs.NoSuchEnv'"),
-        (["replay_buffer.batch_size=big"], r"replay_buffer.batch_size='big': must be a number"),
-        (["loss.greedy_q=max"], r"loss.greedy_q='max': must be one of"),
-        (["actor.on_reject=retry"], r"actor.on_reject='retry': must be one of"),
-        (["schedule.actor_update=parallel"], r"schedule.actor_update='parallel': must be one of"),
-        (["vae.kl_reduction=max"], r"vae.kl_reduction='max': must be one of"),
-        (["vae.latent_clip=-1"], r"vae.latent_clip=-1"),
-        (["schedule.critic_gradient_steps=-1"], r"schedule.critic_gradient_steps=-1"),
-    ],
-)
-def test_bad_config_is_a_clear_error(tmp_path, overrides, message):
-    cfg = _compose(["env=Pendulum-v1", *TINY, *overrides])
-    with pytest.raises(ConfigError, match=message):
-        train(cfg, str(tmp_path))
-
-
 def test_unbounded_action_space_is_a_clear_error():
     from torchrl.data import Unbounded
 
@@ -168,7 +140,7 @@ def test_sigterm_stops_the_run_with_a_checkpoint(tmp_path):
         text=True,
     )
     deadline = time.time() + 120
-    while not (run_dir / "checkpoint.pt").exists() and time.time() < deadline:
+    while latest_checkpoint(str(run_dir)) is None and time.time() < deadline:
         time.sleep(0.5)  # the first periodic checkpoint (frame 40) shows the loop is running
     proc.send_signal(signal.SIGTERM)
     _, stderr = proc.communicate(timeout=120)
@@ -176,6 +148,7 @@ def test_sigterm_stops_the_run_with_a_checkpoint(tmp_path):
     assert "cbdpi: interrupted at frame" in stderr
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["interrupted"] and 40 <= summary["frames"] < 100000
+    assert latest_checkpoint(str(run_dir)).endswith(f"{summary['frames']:09d}")  # saved on SIGTERM
 
 
 def test_compile_falls_back_to_eager_without_a_cpp_compiler(monkeypatch, capsys):

@@ -1,0 +1,122 @@
+"""Saving and restoring a running environment, for exact resume.
+
+A simulator's state (Box2D bodies, MuJoCo data) is not serialisable in general: TorchRL's
+collectors start a fresh trajectory on ``load_state_dict``. Resuming mid-episode exactly is still
+possible for any env that is deterministic given its random generator and its actions (every Gym
+classic-control / Box2D env and every DeepMind Control task): remember the env's random state just
+before the current episode's reset and the actions taken since, and on resume restore that random
+state, reset, and replay the actions. The env is then in the state it was in when the checkpoint
+was written, its random generator too, and so are TorchRL's transforms (step count, episode
+return), since the replay goes through them.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase, Transform, TransformedEnv
+from torchrl.envs.utils import step_mdp
+
+
+def _random_source(base_env: EnvBase):
+    """The object holding the wrapped simulator's random state and how to read/write it, or None.
+
+    Gymnasium envs draw from ``env.unwrapped.np_random`` (a numpy Generator); dm_control tasks from
+    ``env.task.random`` (a numpy RandomState).
+    """
+    inner = getattr(base_env, "_env", None)
+    if inner is None:
+        return None
+    unwrapped = getattr(inner, "unwrapped", inner)
+    if hasattr(unwrapped, "np_random"):
+        generator = unwrapped.np_random  # gymnasium creates it on first access if unseeded
+
+        def get():
+            return copy.deepcopy(generator.bit_generator.state)
+
+        def put(state):
+            generator.bit_generator.state = copy.deepcopy(state)
+
+        return get, put
+    task = getattr(inner, "task", None)
+    if task is not None and hasattr(getattr(task, "random", None), "get_state"):
+        return (lambda: task.random.get_state()), (lambda state: task.random.set_state(state))
+    return None
+
+
+class EpisodeReplay(Transform):
+    """Remembers what an exact resume needs: the env's random state before the current episode's
+    reset and the actions taken since. ``env_state(env)`` / ``restore_env(env, state)`` use it.
+
+    Costs one small tensor copy per step; the list is cleared at every reset, so it is never
+    longer than one episode.
+    """
+
+    def __init__(self):
+        super().__init__(in_keys=[], out_keys=[])
+        self.rng_before_reset = None
+        self.actions: list[torch.Tensor] = []
+
+    def _source(self):
+        return _random_source(self.parent.base_env) if self.parent is not None else None
+
+    def _reset_env_preprocess(self, tensordict):
+        source = self._source()
+        self.rng_before_reset = source[0]() if source is not None else None
+        self.actions = []
+        return tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return tensordict_reset
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        self.actions.append(tensordict.get("action").detach().clone())
+        return next_tensordict
+
+    def transform_observation_spec(self, observation_spec):
+        return observation_spec
+
+
+def episode_replay(env: EnvBase) -> EpisodeReplay | None:
+    if isinstance(env, TransformedEnv):
+        for transform in env.transform:
+            if isinstance(transform, EpisodeReplay):
+                return transform
+    return None
+
+
+def env_state(env: EnvBase) -> dict | None:
+    """What ``restore_env`` needs to put a fresh copy of ``env`` where ``env`` is now, or None
+    where the env does not support it (batched envs, simulators without a known random source)."""
+    replay = episode_replay(env)
+    if replay is None or replay._source() is None or replay.rng_before_reset is None:
+        return None
+    return {
+        "rng_before_reset": copy.deepcopy(replay.rng_before_reset),
+        "actions": [a.clone() for a in replay.actions],
+        "rng_now": replay._source()[0](),
+    }
+
+
+@torch.no_grad()
+def restore_env(env: EnvBase, state: dict) -> TensorDictBase:
+    """Reset ``env`` with the saved random state and replay the saved actions; returns the
+    tensordict a collector would hold at that point (observation, step count, episode return)."""
+    replay = episode_replay(env)
+    _, put = replay._source()
+    put(state["rng_before_reset"])
+    td = env.reset()
+    for action in state["actions"]:
+        td.set("action", action.clone())
+        td = step_mdp(env.step(td), exclude_action=True)
+    put(state["rng_now"])  # identical after the replay for deterministic envs; set it anyway
+    return td
+
+
+def restore_rng_only(env: EnvBase, state: dict) -> None:
+    """For an env between episodes (the evaluation env): only its random state matters."""
+    replay = episode_replay(env)
+    if replay is not None and replay._source() is not None:
+        replay._source()[1](state["rng_now"])

@@ -1,0 +1,3 @@
+# @package _global_
+# Continuous BDPI (the default agent): its settings are the top-level sections of config.yaml.
+algo: cbdpi

@@ -1,0 +1,175 @@
+"""Bad input gets one clear line naming the setting; the README's error table is these cases."""
+
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+from torchrl.envs import GymEnv, Transform, TransformedEnv
+
+from cbdpi.checkpoint import CHECKPOINT_DIR, LATEST, latest_checkpoint
+from cbdpi.errors import ConfigError, resume_config
+from cbdpi.guard import NonFiniteGuard
+from cbdpi.schedule import NonFiniteLossError
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from train import train  # noqa: E402
+
+TINY = [
+    "env=Pendulum-v1",
+    "critics=2",
+    "compile=false",
+    "replay_buffer.batch_size=16",
+    "collector.total_frames=60",
+    "collector.init_random_frames=20",
+    "schedule.critic_gradient_steps=2",
+    "schedule.actor_gradient_steps=2",
+    "schedule.vae_gradient_steps=2",
+    "loss.num_greedy_samples=8",
+    "loss.num_vae_samples=4",
+    "actor.num_candidates=64",
+    "network.critic_hidden=[16]",
+    "network.actor_hidden=[16]",
+    "network.vae_hidden=[16]",
+    "eval.interval=0",
+    "logger.backend=none",
+    "checkpoint.interval=40",
+]
+
+# (what the user typed on top of TINY, the start of the one-line error). README.md shows each.
+BAD_CONFIGS = [
+    (
+        "env.name=CartPole-v1",
+        "env.name='CartPole-v1': the action space is OneHot (discrete); Continuous BDPI needs a bounded "
+        "continuous (Box) action space",
+    ),
+    ("env.name=NoSuchEnv-v9", "env.name='NoSuchEnv-v9': cannot create this environment"),
+    ("critics=0", "critics=0: needs at least 1 critic"),
+    (
+        "replay_buffer.capacity=8",
+        "replay_buffer.batch_size=16: is larger than replay_buffer.capacity=8: the buffer can never fill a batch",
+    ),
+    ("collector.total_frames=-5", "collector.total_frames=-5: must be >= 1"),
+    ("loss.alpha=1.5", "loss.alpha=1.5: the critic learning rate of Eq. 4 must be in (0, 1]"),
+    ("loss.actor_lambda=0", "loss.actor_lambda=0: lambda of Eq. 5 must be in (0, 1]"),
+    ("loss.rho=0", "loss.rho=0: the advantage range of the dueling head must be > 0"),
+    ("replay_buffer.batch_size=big", "replay_buffer.batch_size='big': must be a number"),
+    ("loss.greedy_q=max", "loss.greedy_q='max': must be one of ('min', 'q_a')"),
+    ("logger.backend=mlflow", "logger.backend='mlflow': must be one of ('csv', 'wandb', 'tensorboard', 'none')"),
+    (
+        "replay_buffer.capacity=1000000000000",
+        "replay_buffer.capacity=1000000000000: a full buffer needs 59604.6 GiB and this machine has",
+    ),
+    (
+        "env.num_envs=2",
+        "collector.frames_per_batch=1: must be a multiple of env.num_envs x collector.num_collectors = 2 "
+        "(one step of every env)",
+    ),
+    (
+        "env.observation_keys=[position]",
+        "env.observation_keys=['position']: ['position'] not among the env's observations ['observation']",
+    ),
+    ("env.constructor=torchrl.envs.NoSuchEnv", "env.constructor='torchrl.envs.NoSuchEnv': cannot import it"),
+]
+if not torch.cuda.is_available():
+    BAD_CONFIGS.append(("device=cuda", "device='cuda': CUDA is not available on this machine (use device=cpu or auto)"))
+
+
+def _compose(overrides):
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose("config", overrides=overrides)
+
+
+@pytest.mark.parametrize("override, message", BAD_CONFIGS, ids=[o for o, _ in BAD_CONFIGS])
+def test_bad_config_is_a_clear_error(tmp_path, override, message):
+    cfg = _compose([*TINY, override])
+    with pytest.raises(ConfigError) as err:
+        train(cfg, str(tmp_path))
+    assert str(err.value).startswith(message) and "\n" not in str(err.value)
+
+
+def _finished_run(tmp_path) -> Path:
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    train(_compose(TINY), str(run_dir))
+    return run_dir
+
+
+def test_resume_errors(tmp_path, monkeypatch):
+    cfg = _compose([*TINY, "resume=x"])
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ConfigError, match=r"^resume='x': no such directory$"):
+        resume_config(cfg, str(tmp_path / "x"), ["resume=x"])
+    (tmp_path / "x").mkdir()
+    with pytest.raises(ConfigError, match=r"^resume='x': this directory holds no cbdpi run \(no config.yaml\)$"):
+        resume_config(cfg, str(tmp_path / "x"), ["resume=x"])
+
+    run_dir = _finished_run(tmp_path)
+    longer = _compose([*TINY, "resume=x", "collector.total_frames=100"])
+    saved = resume_config(longer, str(run_dir), ["resume=x", "collector.total_frames=100"])
+    assert saved.collector.total_frames == 100 and saved.critics == 2 and saved.resume is None
+    with pytest.raises(ConfigError, match=r"^critics: cannot change when resuming \(resume='x'\); only "):
+        resume_config(cfg, str(run_dir), ["resume=x", "critics=4"])
+    with pytest.raises(ConfigError, match=r"this run already finished \(60 of 60 frames\); pass collector"):
+        train(OmegaConf.merge(saved, {"collector": {"total_frames": 60}}), str(run_dir), resume=True)
+
+    state = Path(latest_checkpoint(str(run_dir))) / "state.pt"
+    state.write_bytes(state.read_bytes()[:100])  # a truncated write
+    with pytest.raises(ConfigError, match=r"the checkpoint .* is unreadable \("):
+        train(saved, str(run_dir), resume=True)
+    (run_dir / CHECKPOINT_DIR / LATEST).unlink()
+    with pytest.raises(ConfigError, match=r"no checkpoint there \(expected checkpoints/LATEST\)"):
+        train(saved, str(run_dir), resume=True)
+
+
+class NaNRewardAfter(Transform):
+    """Rewards become NaN after ``steps`` steps: a run that breaks mid-way."""
+
+    def __init__(self, steps):
+        super().__init__(in_keys=[], out_keys=[])
+        self.steps, self.count = steps, 0
+
+    def _step(self, tensordict, next_tensordict):
+        self.count += 1
+        if self.count > self.steps:
+            next_tensordict.set("reward", torch.full_like(next_tensordict.get("reward"), float("nan")))
+        return next_tensordict
+
+
+def nan_reward_pendulum(name, device="cpu", **kwargs):
+    return TransformedEnv(GymEnv(name, device=device), NaNRewardAfter(40))
+
+
+def test_nan_stops_the_run_naming_the_term_and_saves_the_last_good_state(tmp_path):
+    constructor = f"{__name__}.nan_reward_pendulum"
+    cfg = _compose([*TINY, f"env.constructor={constructor}", "checkpoint.interval=0"])
+    with pytest.raises(
+        NonFiniteLossError, match=r"^loss_critic became nan during update \d+: .*the last good state"
+    ) as e:
+        train(cfg, str(tmp_path))
+    state = torch.load(Path(latest_checkpoint(str(tmp_path))) / "state.pt", weights_only=False)
+    assert state["updater"]["num_updates"] >= 1  # it learned before it broke, and kept that
+    assert all(torch.isfinite(v).all() for v in state["loss"].values() if v.is_floating_point())
+    assert f"update {state['updater']['num_updates'] + 1}" in str(e.value)
+
+
+def test_a_non_finite_parameter_is_named():
+    net = torch.nn.Sequential(torch.nn.Linear(2, 2), torch.nn.Linear(2, 1))
+    NonFiniteGuard.check(net, 3)
+    with torch.no_grad():
+        net[1].bias.fill_(float("inf"))
+    with pytest.raises(NonFiniteLossError, match=r"^parameter 1.bias became non-finite during update 3"):
+        NonFiniteGuard.check(net, 3)
+
+
+def test_readme_error_table_lists_these_errors():
+    readme = (ROOT / "README.md").read_text()
+    rows = [line for line in readme.splitlines() if line.startswith("| `")]
+    for override, message in BAD_CONFIGS:
+        if override == "device=cuda":
+            continue
+        assert any(f"`{override}`" in row and message.split(": ", 1)[1][:40] in row for row in rows), override
+    assert len(rows) >= 10

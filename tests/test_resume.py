@@ -1,0 +1,168 @@
+"""Checkpoints, exact resume after SIGKILL, determinism, and resume's errors."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from cbdpi.checkpoint import latest_checkpoint, rewind_csv_logs, save_checkpoint
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# Pendulum episodes are 200 steps: checkpoints at 120, 240, ... fall mid-episode, so a resume must
+# restore a running simulator, not just start a new episode.
+SMALL = [
+    "env=Pendulum-v1",
+    "critics=2",
+    "compile=false",
+    "threads=1",
+    "replay_buffer.batch_size=32",
+    "collector.total_frames=600",
+    "collector.init_random_frames=50",
+    "schedule.critic_gradient_steps=2",
+    "schedule.actor_gradient_steps=2",
+    "schedule.vae_gradient_steps=2",
+    "loss.num_greedy_samples=16",
+    "loss.num_vae_samples=4",
+    "actor.num_candidates=128",
+    "network.critic_hidden=[32]",
+    "network.actor_hidden=[32]",
+    "network.vae_hidden=[32]",
+    "eval.interval=150",
+    "eval.episodes=1",
+    "logger.log_interval=25",
+    "checkpoint.interval=120",
+]
+
+
+def _command(*args):
+    return [sys.executable, str(ROOT / "train.py"), *args]
+
+
+def _env():
+    return dict(os.environ, PYTHONPATH=str(ROOT))
+
+
+def _run(args, cwd):
+    result = subprocess.run(_command(*args), cwd=cwd, env=_env(), capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return result
+
+
+def _logs(run_dir: Path) -> dict:
+    """Every logged scalar except wall-clock rates, as the CSV files' text."""
+    scalars = run_dir / "cbdpi_Pendulum-v1" / "scalars"
+    return {str(p.relative_to(scalars)): p.read_text() for p in sorted(scalars.rglob("*.csv")) if "perf" not in p.parts}
+
+
+def _final_state(run_dir: Path) -> dict:
+    return torch.load(Path(latest_checkpoint(str(run_dir))) / "state.pt", weights_only=False)
+
+
+def _assert_same_learning_state(a: dict, b: dict):
+    assert a["frames"] == b["frames"]
+    assert a["loss"].keys() == b["loss"].keys()
+    for key in a["loss"]:
+        assert torch.equal(a["loss"][key], b["loss"][key]), key
+    assert torch.equal(a["rng"]["torch"], b["rng"]["torch"])
+    assert a["progress"]["eval_returns"] == b["progress"]["eval_returns"]
+
+
+@pytest.fixture(scope="module")
+def straight_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("straight") / "run"
+    _run([*SMALL, f"hydra.run.dir={run_dir}"], run_dir.parent)
+    return run_dir
+
+
+def test_same_seed_same_logs_and_parameters(straight_run, tmp_path):
+    again = tmp_path / "again"
+    _run([*SMALL, f"hydra.run.dir={again}"], tmp_path)
+    logs = _logs(straight_run)
+    assert "eval/return.csv" in logs and "train/loss_critic.csv" in logs
+    assert logs == _logs(again)
+    _assert_same_learning_state(_final_state(straight_run), _final_state(again))
+    other_seed = tmp_path / "seed1"
+    _run([*SMALL, "seed=1", "collector.total_frames=150", f"hydra.run.dir={other_seed}"], tmp_path)
+    first_eval = _logs(other_seed)["eval/return.csv"].splitlines()[0]
+    assert first_eval.startswith("150,") and first_eval != logs["eval/return.csv"].splitlines()[0]
+
+
+def test_sigkill_then_resume_equals_straight_run(straight_run, tmp_path):
+    run_dir = tmp_path / "killed"
+    process = subprocess.Popen(
+        _command(*SMALL, f"hydra.run.dir={run_dir}"),
+        cwd=tmp_path,
+        env=_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    deadline = time.monotonic() + 240
+    while latest_checkpoint(str(run_dir)) is None:  # wait for the first checkpoint, then kill -9
+        assert process.poll() is None, process.stderr.read().decode()[-3000:]
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    process.stderr.close()
+    killed_at = int(Path(latest_checkpoint(str(run_dir))).name)
+    assert killed_at < 600 and not (run_dir / "summary.json").exists()  # it really died mid-run
+
+    result = _run([f"resume={run_dir}"], tmp_path)
+    assert "cannot be restored mid-episode" not in result.stderr
+    assert _logs(run_dir) == _logs(straight_run)
+    _assert_same_learning_state(_final_state(run_dir), _final_state(straight_run))
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert (
+        summary["frames"] == 600
+        and summary["eval_returns"] == json.loads((straight_run / "summary.json").read_text())["eval_returns"]
+    )
+    assert (run_dir / ".hydra" / "overrides.yaml").read_text().count("resume") == 0  # original kept
+
+
+def test_finished_run_is_not_restarted_and_can_be_extended(straight_run, tmp_path):
+    result = subprocess.run(
+        _command(f"resume={straight_run}"), cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines()[-1] == (
+        f"cbdpi: error: resume={str(straight_run)!r}: this run already finished (600 of 600 frames); "
+        "pass collector.total_frames=<more> to extend it"
+    )
+    result = subprocess.run(
+        _command(f"resume={straight_run}", "critics=4"), cwd=tmp_path, env=_env(), capture_output=True, text=True
+    )
+    assert result.returncode == 2 and "critics: cannot change when resuming" in result.stderr
+
+
+def test_checkpoint_write_is_atomic(tmp_path, monkeypatch):
+    run_dir = str(tmp_path)
+    save_checkpoint(run_dir, {"frames": 10, "value": 1})
+    first = latest_checkpoint(run_dir)
+
+    def crash(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(torch, "save", crash)
+    with pytest.raises(OSError):
+        save_checkpoint(run_dir, {"frames": 20, "value": 2})
+    assert latest_checkpoint(run_dir) == first  # a failed write leaves the previous one in place
+    monkeypatch.undo()
+    save_checkpoint(run_dir, {"frames": 20, "value": 2})
+    save_checkpoint(run_dir, {"frames": 20, "value": 3})  # same frame: a new folder, never overwritten
+    assert torch.load(Path(latest_checkpoint(run_dir)) / "state.pt")["value"] == 3
+    assert sorted(os.listdir(tmp_path / "checkpoints")) == ["000000020_1", "LATEST"]
+
+
+def test_rewind_csv_logs_drops_rows_after_the_checkpoint(tmp_path):
+    log = tmp_path / "scalars" / "eval"
+    log.mkdir(parents=True)
+    (log / "return.csv").write_text("30,-1.0\n60,-2.0\n90,-3.0\n12")  # last line half written
+    rewind_csv_logs(str(tmp_path), 60)
+    assert (log / "return.csv").read_text() == "30,-1.0\n60,-2.0\n"
