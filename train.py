@@ -176,6 +176,7 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
     if failure is not None:
         # the state from before the update that produced the NaN/inf, so nothing good is lost
         folder = checkpoint(guard.last_good)
+        _close(logger)
         raise NonFiniteLossError(f"{failure}; the last good state is saved in {folder}")
     evaluated = progress["eval_returns"] and progress["eval_returns"][-1][0] == frames
     if cfg.eval.interval and frames and not evaluated and not interrupted:
@@ -197,7 +198,14 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
     }
     with open(os.path.join(run_dir, "summary.json"), "w") as f:
         json.dump(summary, f)
+    _close(logger)
     return summary
+
+
+def _close(logger) -> None:
+    # wandb keeps one run per process until finished: the next job of a sweep needs its own
+    if logger is not None and hasattr(logger.experiment, "finish"):
+        logger.experiment.finish()
 
 
 def _evaluate(cfg, eval_env, actor, frames: int) -> float:

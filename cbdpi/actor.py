@@ -114,3 +114,35 @@ class DiscriminatorActor(TensorDictModuleBase):
         action = self.select(obs.reshape(-1, obs.shape[-1]).float(), deterministic)
         tensordict.set(self.out_keys[0], action.reshape(*batch_shape, *self.action_shape))
         return tensordict
+
+
+ACTOR_KINDS = ("discriminator", "vae")
+
+
+class VAEActor(TensorDictModuleBase):
+    """The ablation of paper 4.3: an actor that samples a conditional VAE trained on the critics'
+    greedy actions (Eq. 3 on (s, A*) pairs) instead of the discriminator.
+
+    ``RANDOM`` or unset: decode z ~ N(0, 1); ``DETERMINISTIC`` and the other modes: decode z = 0,
+    the prior's mode. Decoded actions are clipped to the box.
+    """
+
+    def __init__(self, vae, action_spec, observation_key="observation", action_key="action"):
+        super().__init__()
+        self.vae = vae
+        self.action_shape = action_spec.shape
+        self.in_keys = [observation_key]
+        self.out_keys = [action_key]
+        self.spec = Composite({action_key: action_spec})
+
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        obs = tensordict.get(self.in_keys[0])
+        batch_shape = obs.shape[:-1]
+        flat = obs.reshape(-1, obs.shape[-1]).float()
+        z = torch.randn(flat.shape[0], 1, self.vae.latent_dim, device=flat.device)
+        if exploration_type() not in (None, ExplorationType.RANDOM):
+            z = torch.zeros_like(z)
+        action = self.vae.action_box.clip(self.vae.decode(flat, z)[:, 0])
+        tensordict.set(self.out_keys[0], action.reshape(*batch_shape, *self.action_shape))
+        return tensordict

@@ -33,12 +33,13 @@ from torchrl.envs import (
 from torchrl.envs.utils import ExplorationType
 from torchrl.record.loggers import get_logger
 
-from cbdpi.actor import DiscriminatorActor, DiscriminatorNetwork
+from cbdpi.actor import DiscriminatorActor, DiscriminatorNetwork, VAEActor
 from cbdpi.box import ActionBox
 from cbdpi.critics import CriticEnsemble
 from cbdpi.env_state import EpisodeReplay
 from cbdpi.errors import ConfigError
 from cbdpi.loss import CBDPILoss
+from cbdpi.sac import make_sac_agent, make_sac_updater
 from cbdpi.schedule import CBDPIUpdater
 from cbdpi.vae import ConditionalVAE
 
@@ -113,7 +114,8 @@ def make_env(env_cfg, seed: int, num_envs: int | None = None) -> TransformedEnv:
         make_base_env(env_cfg).close()  # errors from this process, in one line, not from a worker
         batched = ParallelEnv if env_cfg.get("parallel", False) else SerialEnv
         base = batched(num_envs, EnvCreator(functools.partial(make_base_env, env_cfg)))
-    transforms = [EpisodeReplay()]  # what exact resume needs (cbdpi/env_state.py)
+    # what exact resume needs (cbdpi/env_state.py); batched envs resume with new episodes
+    transforms = [EpisodeReplay()] if num_envs == 1 else []
     observation_keys = env_cfg.get("observation_keys")
     if observation_keys:
         missing = [k for k in observation_keys if k not in base.observation_spec.keys()]
@@ -166,15 +168,24 @@ def resolve_compile(cfg) -> bool:
 
 
 def make_agent(cfg, env: EnvBase, device: torch.device | str = "cpu") -> tuple[DiscriminatorActor, CBDPILoss]:
-    """The acting policy and the loss module (critics, shared VAE), sized from the env's specs."""
+    """The acting policy and the loss module (critics, shared VAE), sized from the env's specs.
+
+    ``algo=sac`` swaps in the Soft Actor-Critic baseline (``cbdpi.sac``); the rest of the
+    pipeline (env, collector, buffer, logging, evaluation, checkpoints) is the same."""
+    if cfg.algo == "sac":
+        return make_sac_agent(cfg, env, device)
     obs_dim = env.observation_spec["observation"].shape[-1]
-    action_spec = env.action_spec
+    action_spec = env.action_spec_unbatched  # one env's action (batched envs add dims)
     box = ActionBox(action_spec.space.low, action_spec.space.high)
     net = cfg.network
-    actor_network = DiscriminatorNetwork(obs_dim, box.dim, list(net.actor_hidden))
-    actor = DiscriminatorActor(
-        actor_network, action_spec, num_candidates=cfg.actor.num_candidates, on_reject=cfg.actor.on_reject
-    )
+    if cfg.actor.kind == "vae":  # the ablation of 4.3: a conditional VAE imitates the greedy actions
+        actor_network = ConditionalVAE(obs_dim, box, list(net.actor_hidden), latent_dim=net.vae_latent)
+        actor = VAEActor(actor_network, action_spec)
+    else:
+        actor_network = DiscriminatorNetwork(obs_dim, box.dim, list(net.actor_hidden))
+        actor = DiscriminatorActor(
+            actor_network, action_spec, num_candidates=cfg.actor.num_candidates, on_reject=cfg.actor.on_reject
+        )
     critics = CriticEnsemble(
         cfg.critics, obs_dim, box.dim, list(net.critic_hidden), rho=cfg.loss.rho, dueling=net.dueling
     )
@@ -205,7 +216,11 @@ def make_agent(cfg, env: EnvBase, device: torch.device | str = "cpu") -> tuple[D
     return actor.to(device), loss.to(device)
 
 
-def make_updater(cfg, loss: CBDPILoss) -> CBDPIUpdater:
+def make_updater(cfg, loss):
+    """``CBDPIUpdater`` (Algorithm 1) or, for ``algo=sac``, ``SACUpdater``: ``sample(buffer)`` and
+    ``update(batch) -> metrics`` either way."""
+    if cfg.algo == "sac":
+        return make_sac_updater(cfg, loss)
     upd, optim = cfg.schedule, cfg.optim
     return CBDPIUpdater(
         loss,

@@ -17,6 +17,7 @@ import copy
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, Transform, TransformedEnv
+from torchrl.envs.batched_envs import BatchedEnvBase
 from torchrl.envs.utils import step_mdp
 
 
@@ -26,6 +27,8 @@ def _random_source(base_env: EnvBase):
     Gymnasium envs draw from ``env.unwrapped.np_random`` (a numpy Generator); dm_control tasks from
     ``env.task.random`` (a numpy RandomState).
     """
+    if isinstance(base_env, BatchedEnvBase):  # sub-envs live elsewhere (other processes)
+        return None
     inner = getattr(base_env, "_env", None)
     if inner is None:
         return None

@@ -89,7 +89,7 @@ def validate_config(cfg: Mapping) -> None:
         )
     _require(cfg.network.vae_latent >= 1, "network.vae_latent", "must be >= 1", cfg.network.vae_latent)
     # the allowed values are the ones the modules themselves accept
-    from cbdpi.actor import ON_REJECT
+    from cbdpi.actor import ACTOR_KINDS, ON_REJECT
     from cbdpi.loss import GREEDY_Q
     from cbdpi.schedule import ACTOR_UPDATES
     from cbdpi.vae import KL_REDUCTIONS
@@ -97,6 +97,7 @@ def validate_config(cfg: Mapping) -> None:
     choices = {
         "loss.greedy_q": (loss.greedy_q, GREEDY_Q),
         "actor.on_reject": (cfg.actor.on_reject, ON_REJECT),
+        "actor.kind": (cfg.actor.kind, ACTOR_KINDS),
         "schedule.actor_update": (upd.actor_update, ACTOR_UPDATES),
         "vae.kl_reduction": (cfg.vae.kl_reduction, KL_REDUCTIONS),
     }
@@ -116,6 +117,20 @@ def validate_config(cfg: Mapping) -> None:
     _require(cfg.logger.backend in backends, "logger.backend", f"must be one of {backends}", cfg.logger.backend)
     _require(cfg.eval.interval >= 0, "eval.interval", "must be >= 0 (0 disables evaluation)", cfg.eval.interval)
     _require(cfg.eval.episodes >= 1, "eval.episodes", "must be >= 1", cfg.eval.episodes)
+    algos = ("cbdpi", "sac")
+    _require(cfg.get("algo") in algos, "algo", f"must be one of {algos} (the config group algo=...)", cfg.get("algo"))
+    if cfg.algo == "sac":
+        sac = cfg.sac
+        _require(isinstance(sac.lr, int | float) and sac.lr > 0, "sac.lr", "must be > 0", sac.lr)
+        _require(isinstance(sac.tau, int | float) and 0 < sac.tau <= 1, "sac.tau", "must be in (0, 1]", sac.tau)
+        _require(0 <= sac.gamma <= 1, "sac.gamma", "must be in [0, 1]", sac.gamma)
+        sizes = list(sac.hidden)
+        _require(
+            len(sizes) >= 1 and all(isinstance(h, int) and h >= 1 for h in sizes),
+            "sac.hidden",
+            "must be a non-empty list of positive layer widths",
+            sizes,
+        )
     env, num_envs = cfg.env, cfg.env.num_envs
     _require(num_envs >= 1, "env.num_envs", "must be >= 1", num_envs)
     _require(col.num_collectors >= 1, "collector.num_collectors", "must be >= 1", col.num_collectors)

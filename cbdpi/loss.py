@@ -337,6 +337,10 @@ class CBDPILoss(LossModule):
         out["loss_critic"] = self.critic_loss(data["obs"], actions, targets)
         greedy = self.greedy_actions(data["obs"], noise["greedy_candidates"])
         obs_flat = data["obs"].reshape(nc * n, -1)
+        if isinstance(self.actor_network, ConditionalVAE):  # actor.kind=vae (ablation of 4.3)
+            eps = torch.randn(nc * n, self.actor_network.latent_dim, device=obs_flat.device)
+            out["loss_actor"] = vae_elbo_loss(self.actor_network, obs_flat, greedy.reshape(nc * n, -1), eps)
+            return out
         actor_actions, actor_targets = self.actor_targets(
             obs_flat, greedy.reshape(nc * n, -1), noise["counter_examples"].reshape(nc * n, -1)
         )

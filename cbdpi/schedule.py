@@ -26,6 +26,7 @@ from tensordict import TensorDict, TensorDictBase
 
 from cbdpi.fit import make_fit
 from cbdpi.loss import CBDPILoss, actor_mse, critic_mse, vae_elbo_loss
+from cbdpi.vae import ConditionalVAE
 
 ACTOR_UPDATES = ("sequential", "batched")
 
@@ -67,7 +68,10 @@ class CBDPIUpdater:
         self.vae_gradient_steps = vae_gradient_steps
         self.actor_update = actor_update
         self.critic_fits = [make_fit(slot, critic_mse, critic_lr, compile) for slot in loss.critics.slots]
-        self.actor_fit = make_fit(loss.actor_network, actor_mse, actor_lr, compile)
+        # the ablation of 4.3 (actor.kind=vae): the actor is a conditional VAE fit on (s, A*) by Eq. 3
+        self.vae_actor = isinstance(loss.actor_network, ConditionalVAE)
+        actor_loss_fn = vae_elbo_loss if self.vae_actor else actor_mse
+        self.actor_fit = make_fit(loss.actor_network, actor_loss_fn, actor_lr, compile)
         self.vae_fit = make_fit(loss.vae, vae_elbo_loss, vae_lr, compile)
         self.num_updates = 0
 
@@ -123,6 +127,9 @@ class CBDPIUpdater:
         return out
 
     def _fit_actor(self, obs, greedy, counter) -> torch.Tensor:
+        if self.vae_actor:  # imitate the greedy actions directly; no counter-examples
+            eps = torch.randn(obs.shape[0], self.loss.actor_network.latent_dim, device=obs.device)
+            return self.actor_fit(obs, greedy, eps, steps=self.actor_gradient_steps)
         actions, targets = self.loss.actor_targets(obs, greedy, counter)
         return self.actor_fit(obs, actions, targets, steps=self.actor_gradient_steps)
 

@@ -62,6 +62,7 @@ loss:
   clip_actor_targets: true  # clip Eq. 5 targets to [0, 1]
 
 actor:
+  kind: discriminator    # discriminator (3.3) | vae: a conditional VAE fit on the greedy actions (4.3's ablation)
   num_candidates: 4096   # uniform candidates per action (4.2)
   on_reject: proportional  # none accepted: proportional | best | uniform
 
@@ -72,7 +73,7 @@ vae:
 
 logger:
   backend: csv           # csv | wandb | tensorboard | none
-  exp_name: cbdpi_${env.name}
+  exp_name: ${algo}_${env.name}
   log_interval: 1000     # frames between training-metric logs
   wandb:
     mode: offline        # offline never needs an account or network; "online" to sync

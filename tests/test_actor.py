@@ -100,3 +100,47 @@ def test_collector_runs_the_actor_on_bipedal_walker():
     assert len(batches) == 2
     action = torch.cat([b["action"] for b in batches])
     assert action.shape == (40, 4) and (action.abs() <= 1).all() and action.std() > 0.3
+
+
+def test_vae_actor_ablation_imitates_the_greedy_actions():
+    """actor.kind=vae (4.3): the actor is a conditional VAE fit on (s, A*) by the updater."""
+    from cbdpi.actor import VAEActor
+    from cbdpi.box import ActionBox
+    from cbdpi.critics import CriticEnsemble
+    from cbdpi.loss import CBDPILoss
+    from cbdpi.schedule import CBDPIUpdater
+    from cbdpi.vae import ConditionalVAE
+
+    spec = _spec([-1.0, -1.0], [1.0, 1.0])
+    box = ActionBox(spec.space.low, spec.space.high)
+    actor_vae = ConditionalVAE(3, box, [64], latent_dim=2)
+    loss = CBDPILoss(actor_vae, CriticEnsemble(2, 3, 2, [16], 4.0), ConditionalVAE(3, box, [16], latent_dim=2), box)
+    updater = CBDPIUpdater(loss, batch_size=64, actor_gradient_steps=400, actor_lr=3e-3)
+    actor = VAEActor(actor_vae, spec)
+    obs = torch.randn(256, 3)
+    greedy = torch.stack([0.8 * torch.tanh(obs[:, 0]), -0.5 * torch.ones(256)], -1)  # A* depends on s
+    updater._fit_actor(obs, greedy, None)
+    td = TensorDict({"observation": obs}, [256])
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        first = actor(td.clone())["action"]
+        assert torch.equal(first, actor(td.clone())["action"])
+    assert (first - greedy).abs().mean() < 0.1  # the mode sits on the state's greedy action
+    with set_exploration_type(ExplorationType.RANDOM):
+        sampled = actor(td.clone())["action"]
+    assert ((sampled >= -1) & (sampled <= 1)).all() and not torch.equal(sampled, first)
+    assert (sampled - greedy).abs().mean() < 0.3
+    loss_td = loss(
+        TensorDict(
+            {
+                "observation": obs[:64],
+                "action": greedy[:64],
+                "next": {
+                    "observation": obs[:64],
+                    "reward": torch.zeros(64, 1),
+                    "terminated": torch.zeros(64, 1, dtype=torch.bool),
+                },
+            },
+            [64],
+        )
+    )
+    assert torch.isfinite(loss_td["loss_actor"])

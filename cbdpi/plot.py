@@ -1,0 +1,372 @@
+"""Learning curves and a results table from train.py run directories.
+
+    python -m cbdpi.plot RUN_DIRS... --out docs/curves.png --table docs/results.md \\
+        --threshold Pendulum-v1=-200 --steps 5000,10000,15000
+
+Each argument is a run directory (``config.yaml`` + ``summary.json``, as train.py writes them) or
+a folder searched recursively for them (a Hydra multirun sweep, ``benchmarks/runs``). A run is
+labelled by its ``algo`` plus the command-line overrides that change the experiment (not the
+seed, Hydra, logging, threads, compile, checkpoint or run-length settings), so the seeds of one
+setting group together: ``cbdpi``, ``cbdpi network.dueling=false``, ``sac``. Curves and table
+give the deterministic evaluation return, mean and std (over seeds, ddof=0), per env and label.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import statistics
+import sys
+import textwrap
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+from omegaconf import OmegaConf
+
+# override keys (or key prefixes, ending in ".") that do not change what a run measures
+IGNORED_OVERRIDES = (
+    "seed",
+    "env",
+    "algo",
+    "threads",
+    "compile",
+    "collector.total_frames",
+    "replay_buffer.memmap",
+    "hydra.",
+    "hydra/",
+    "logger.",
+    "checkpoint.",
+)
+DEFAULT_FRACTIONS = (0.25, 0.5, 0.75, 1.0)
+
+
+class NoRunsError(FileNotFoundError):
+    """No run directory with evaluation returns was found."""
+
+
+@dataclass
+class Run:
+    path: Path
+    env: str
+    label: str
+    seed: int | None
+    steps: np.ndarray  # env steps of the deterministic evaluations, increasing
+    returns: np.ndarray  # mean deterministic return at those steps
+    seconds: float | None  # wall time from summary.json (None: run not finished)
+
+    def value_at(self, step: float) -> float | None:
+        """The return at ``step``, linearly interpolated between evaluations; None outside them."""
+        if step < self.steps[0] or step > self.steps[-1]:
+            return None
+        return float(np.interp(step, self.steps, self.returns))
+
+    def first_step_reaching(self, threshold: float) -> int | None:
+        """The first evaluation step whose return is >= ``threshold`` (None: never)."""
+        hits = np.nonzero(self.returns >= threshold)[0]
+        return int(self.steps[hits[0]]) if len(hits) else None
+
+
+def _warn(message: str) -> None:
+    print(f"cbdpi.plot: warning: {message}", file=sys.stderr)
+
+
+def _is_ignored(override: str) -> bool:
+    key = override.split("=", 1)[0].lstrip("+~")
+    return any(key == ig or (ig.endswith((".", "/")) and key.startswith(ig)) for ig in IGNORED_OVERRIDES)
+
+
+def run_label(algo: str, overrides: Iterable[str]) -> str:
+    """``algo`` followed by the experiment-changing overrides, sorted: ``cbdpi loss.stabilize=false``."""
+    return " ".join([algo, *sorted(o for o in overrides if not _is_ignored(o))])
+
+
+def _find_run_dirs(path: Path) -> list[Path]:
+    if (path / "summary.json").is_file():
+        return [path]
+    found = {p.parent for p in path.rglob("summary.json")}
+    # runs still in progress (or killed): no summary.json yet, but an eval CSV log
+    found |= {p.parents[3] for p in path.rglob("scalars/eval/return.csv") if (p.parents[3] / "config.yaml").is_file()}
+    return sorted(found)
+
+
+def _eval_returns(run_dir: Path, summary: dict, cfg) -> list[tuple[float, float]]:
+    pairs = summary.get("eval_returns") or []
+    if not pairs:  # unfinished run: the CSV logger's copy
+        exp_name = OmegaConf.select(cfg, "logger.exp_name", default=None)
+        candidates = [run_dir / exp_name / "scalars/eval/return.csv"] if exp_name else []
+        candidates += sorted(run_dir.glob("*/scalars/eval/return.csv"))
+        for csv_path in candidates:
+            if csv_path.is_file():
+                with open(csv_path) as f:
+                    pairs = [(float(row[0]), float(row[1])) for row in csv.reader(f) if len(row) >= 2]
+                break
+    return [(float(s), float(r)) for s, r in pairs if r is not None and math.isfinite(float(r))]
+
+
+def load_run(run_dir: str | Path) -> Run | None:
+    """One run directory; None (with a warning line) when it has no evaluation return."""
+    run_dir = Path(run_dir)
+    config_path = run_dir / "config.yaml"
+    if not config_path.is_file():
+        config_path = run_dir / ".hydra" / "config.yaml"
+    if not config_path.is_file():
+        _warn(f"{run_dir}: no config.yaml, skipped")
+        return None
+    cfg = OmegaConf.load(config_path)
+    summary_path = run_dir / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+    pairs = sorted(_eval_returns(run_dir, summary, cfg))
+    if not pairs:
+        _warn(f"{run_dir}: no evaluation returns, skipped")
+        return None
+    overrides_path = run_dir / ".hydra" / "overrides.yaml"
+    overrides = (yaml.safe_load(overrides_path.read_text()) or []) if overrides_path.is_file() else []
+    algo = OmegaConf.select(cfg, "algo", default=None) or "cbdpi"  # runs from before the algo switch
+    steps, returns = zip(*pairs)
+    return Run(
+        path=run_dir,
+        env=str(OmegaConf.select(cfg, "env.name", default="unknown")),
+        label=run_label(str(algo), overrides),
+        seed=OmegaConf.select(cfg, "seed", default=None),
+        steps=np.asarray(steps, dtype=float),
+        returns=np.asarray(returns, dtype=float),
+        seconds=summary.get("seconds"),
+    )
+
+
+def load_runs(paths: Sequence[str | Path]) -> list[Run]:
+    """Every run under ``paths`` (run directories or folders holding them, searched recursively).
+
+    Raises ``NoRunsError`` when none has evaluation returns."""
+    runs, seen = [], set()
+    for path in map(Path, paths):
+        if not path.exists():
+            _warn(f"{path}: does not exist, skipped")
+            continue
+        for run_dir in _find_run_dirs(path):
+            if run_dir.resolve() in seen:
+                continue
+            seen.add(run_dir.resolve())
+            run = load_run(run_dir)
+            if run is not None:
+                runs.append(run)
+    if not runs:
+        raise NoRunsError(f"no run directory with evaluation returns found under {', '.join(map(str, paths))}")
+    return runs
+
+
+def group_runs(runs: Iterable[Run]) -> dict[tuple[str, str], list[Run]]:
+    """Runs by (env, label), sorted by env, label and seed."""
+    groups: dict[tuple[str, str], list[Run]] = {}
+    for run in sorted(runs, key=lambda r: (r.env, r.label, r.seed if r.seed is not None else -1, str(r.path))):
+        groups.setdefault((run.env, run.label), []).append(run)
+    return groups
+
+
+def mean_curve(runs: Sequence[Run]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Steps, mean and std over runs, on the union of their evaluation steps within the range all
+    of them cover (linear interpolation between evaluations; exact where the steps are shared)."""
+    lo, hi = max(r.steps[0] for r in runs), min(r.steps[-1] for r in runs)
+    steps = np.unique(np.concatenate([r.steps for r in runs]))
+    steps = steps[(steps >= lo) & (steps <= hi)]
+    values = np.stack([np.interp(steps, r.steps, r.returns) for r in runs])
+    return steps, values.mean(0), values.std(0)
+
+
+def default_steps(runs: Sequence[Run], fractions: Sequence[float] = DEFAULT_FRACTIONS) -> list[int]:
+    """The evaluation steps common to all ``runs`` nearest to ``fractions`` of the shortest run."""
+    shortest = min(r.steps[-1] for r in runs)
+    common = sorted(set.intersection(*(set(r.steps.tolist()) for r in runs)))
+    common = [s for s in common if s <= shortest]
+    if not common:
+        return [int(round(f * shortest)) for f in fractions]
+    picked = [min(common, key=lambda s, f=f: abs(s - f * shortest)) for f in fractions]
+    return [int(s) for s in sorted(set(picked))]
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.0f}" if float(x).is_integer() else f"{x:.1f}"
+
+
+@dataclass
+class Row:
+    env: str
+    label: str
+    seeds: int
+    at_steps: dict[int, tuple[float, float, int] | None]  # step -> (mean, std, seeds measured)
+    threshold: float | None
+    reached: list[int]  # per seed that reached the threshold: its first step doing so
+    median_steps: float | None
+    seconds: float | None  # mean wall time over the seeds that report one
+
+
+def summarize(
+    runs: Sequence[Run], steps: Sequence[int] | None = None, thresholds: dict[str, float] | None = None
+) -> list[Row]:
+    """The table's numbers, one ``Row`` per (env, label); ``steps`` None: ``default_steps`` per env."""
+    thresholds = thresholds or {}
+    rows = []
+    for (env, label), group in group_runs(runs).items():
+        env_steps = list(steps) if steps else default_steps([r for r in runs if r.env == env])
+        at_steps = {}
+        for step in env_steps:
+            values = [v for v in (r.value_at(step) for r in group) if v is not None]
+            at_steps[step] = (float(np.mean(values)), float(np.std(values)), len(values)) if values else None
+        threshold = thresholds.get(env)
+        reached = []
+        if threshold is not None:
+            reached = [s for s in (r.first_step_reaching(threshold) for r in group) if s is not None]
+        seconds = [r.seconds for r in group if r.seconds is not None]
+        rows.append(
+            Row(
+                env=env,
+                label=label,
+                seeds=len(group),
+                at_steps=at_steps,
+                threshold=threshold,
+                reached=reached,
+                median_steps=float(statistics.median(reached)) if reached else None,
+                seconds=float(np.mean(seconds)) if seconds else None,
+            )
+        )
+    return rows
+
+
+def format_table(rows: Sequence[Row]) -> str:
+    """Markdown: one section and table per env."""
+    lines = [
+        "Deterministic evaluation return: mean ± std over seeds (ddof=0), linearly interpolated between "
+        "evaluations; (k/n): only k of the n seeds reached that step. Steps to threshold: median over the "
+        "seeds that reached it, (reached/seeds).",
+    ]
+    for env in sorted({row.env for row in rows}):
+        env_rows = [row for row in rows if row.env == env]
+        steps = sorted({s for row in env_rows for s in row.at_steps})
+        threshold = env_rows[0].threshold
+        header = ["label", "seeds", *[f"return @ {s}" for s in steps]]
+        if threshold is not None:
+            header.append(f"steps to ≥ {_fmt(threshold)}")
+        header.append("wall time (s)")
+        lines += ["", f"## {env}", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        for row in env_rows:
+            cells = [row.label, str(row.seeds)]
+            for step in steps:
+                cell = row.at_steps.get(step)
+                if cell is None:
+                    cells.append("–")
+                else:
+                    mean, std, n = cell
+                    cells.append(f"{mean:.1f} ± {std:.1f}" + (f" ({n}/{row.seeds})" if n < row.seeds else ""))
+            if threshold is not None:
+                median = "–" if row.median_steps is None else _fmt(row.median_steps)
+                cells.append(f"{median} ({len(row.reached)}/{row.seeds})")
+            cells.append("–" if row.seconds is None else f"{row.seconds:.0f}")
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_table(
+    runs: Sequence[Run],
+    path: str | Path | None = None,
+    steps: Sequence[int] | None = None,
+    thresholds: dict[str, float] | None = None,
+) -> str:
+    """The markdown table of ``summarize``; written to ``path`` if given. Returns the markdown."""
+    table = format_table(summarize(runs, steps, thresholds))
+    if path is not None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(table)
+    return table
+
+
+def plot_curves(runs: Sequence[Run], path: str | Path, thresholds: dict[str, float] | None = None) -> Path:
+    """One subplot per env, one line per label: mean deterministic return vs env steps, ± std band."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    thresholds = thresholds or {}
+    groups = group_runs(runs)
+    envs = sorted({env for env, _ in groups})
+    fig = Figure(figsize=(6 * len(envs), 4.5))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(envs), squeeze=False)[0]
+    for ax, env in zip(axes, envs):
+        for (group_env, label), group in groups.items():
+            if group_env != env:
+                continue
+            steps, mean, std = mean_curve(group)
+            (line,) = ax.plot(
+                steps,
+                mean,
+                label=textwrap.fill(f"{label} (n={len(group)})", 60),
+                marker="o" if len(steps) < 2 else None,
+            )
+            ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2, linewidth=0)
+        if env in thresholds:
+            ax.axhline(thresholds[env], color="grey", linestyle="--", linewidth=1)
+        ax.set_title(env)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("deterministic eval return")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.15))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    return path
+
+
+def parse_thresholds(values: Iterable[str]) -> dict[str, float]:
+    """``["Pendulum-v1=-200,MountainCarContinuous-v0=90"]`` -> ``{env: threshold}``."""
+    thresholds = {}
+    for value in values:
+        for item in filter(None, value.split(",")):
+            env, sep, number = item.rpartition("=")
+            try:
+                if not sep or not env:
+                    raise ValueError
+                thresholds[env] = float(number)
+            except ValueError:
+                raise argparse.ArgumentTypeError(f"--threshold {item!r}: expected ENV=NUMBER") from None
+    return thresholds
+
+
+def _parse_steps(value: str) -> list[int]:
+    try:
+        return [int(float(s)) for s in value.split(",") if s]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--steps {value!r}: expected comma-separated step counts") from None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m cbdpi.plot", description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+", help="run directories, or folders searched recursively for them")
+    parser.add_argument("--out", default="docs/curves.png", help="the figure (PNG)")
+    parser.add_argument("--table", default=None, help="also write the markdown table there (it is printed anyway)")
+    parser.add_argument(
+        "--threshold", action="append", default=[], help="ENV=RETURN[,ENV=RETURN...] for the steps-to-threshold column"
+    )
+    parser.add_argument("--steps", type=_parse_steps, default=None, help="comma-separated env steps for the table")
+    args = parser.parse_args(argv)
+    try:
+        thresholds = parse_thresholds(args.threshold)
+    except argparse.ArgumentTypeError as err:
+        parser.error(str(err))
+    try:
+        runs = load_runs(args.runs)
+    except NoRunsError as err:
+        print(f"cbdpi.plot: error: {err}", file=sys.stderr)
+        return 2
+    table = write_table(runs, args.table, args.steps, thresholds)
+    plot_curves(runs, args.out, thresholds)
+    print(table, end="")
+    print(f"cbdpi.plot: {len(runs)} runs; wrote {args.out}" + (f" and {args.table}" if args.table else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,157 @@
+"""cbdpi.plot on fabricated run directories with known curves, and the benchmark grid's commands."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from cbdpi import plot
+
+ROOT = Path(__file__).resolve().parents[1]
+STEPS = [1000, 2000, 3000, 4000, 5000]
+OFFSETS = {"base": (-100.0, 0.0, 100.0), "ablation": (-200.0, 0.0, 300.0)}
+
+
+def _make_run(run_dir: Path, algo, seed, overrides, returns, seconds, env="Pendulum-v1"):
+    (run_dir / ".hydra").mkdir(parents=True)
+    config = {"algo": algo, "seed": seed, "env": {"name": env}, "logger": {"exp_name": f"cbdpi_{env}"}}
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(config))
+    (run_dir / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(overrides))
+    summary = {
+        "eval_returns": [[s, r] for s, r in zip(STEPS, returns)],
+        "frames": STEPS[len(returns) - 1] if returns else 0,
+        "seconds": seconds,
+        "interrupted": False,
+        "last_eval_return": returns[-1] if returns else None,
+    }
+    (run_dir / "summary.json").write_text(json.dumps(summary))
+
+
+@pytest.fixture
+def runs_dir(tmp_path):
+    """2 labels x 3 seeds, as a Hydra multirun lays them out: <out>/<env>/<cell>/<job>.
+
+    base:     return_k(i) = -1000 + 200 i + (-100, 0, 100)_k  at step 1000 (i + 1), i = 0..4
+    ablation: return_k(i) = -1200 + 200 i + (-200, 0, 300)_k, seed 2 stopped after 4000 steps
+    """
+    out = tmp_path / "runs"
+    for seed, off in enumerate(OFFSETS["base"]):
+        overrides = ["env=Pendulum-v1", "algo=cbdpi", f"seed={seed}", "compile=false", "threads=1"]
+        overrides += ["logger.backend=none", "collector.total_frames=5000", "hydra.launcher.n_jobs=3"]
+        returns = [-1000 + 200 * i + off for i in range(5)]
+        _make_run(out / "Pendulum-v1" / "cbdpi" / str(seed), "cbdpi", seed, overrides, returns, 100 + 10 * seed)
+    for seed, off in enumerate(OFFSETS["ablation"]):
+        overrides = ["env=Pendulum-v1", "algo=cbdpi", f"seed={seed}", "network.dueling=false"]
+        returns = [-1200 + 200 * i + off for i in range(4 if seed == 2 else 5)]
+        _make_run(out / "Pendulum-v1" / "ablation" / str(seed), "cbdpi", seed, overrides, returns, 200)
+    return out
+
+
+def test_load_runs_labels_and_skips_runs_without_returns(runs_dir, capsys):
+    empty = runs_dir / "Pendulum-v1" / "crashed" / "0"
+    _make_run(empty, "sac", 0, ["algo=sac"], [], 1.0)  # eval_returns: []
+    runs = plot.load_runs([runs_dir])
+    assert len(runs) == 6
+    assert {run.label for run in runs} == {"cbdpi", "cbdpi network.dueling=false"}
+    assert "crashed/0: no evaluation returns, skipped" in capsys.readouterr().err
+    assert plot.run_label("sac", ["seed=3", "hydra/launcher=joblib", "+logger.backend=csv"]) == "sac"
+
+
+def test_table_numbers_match_hand_computed_ones(runs_dir, tmp_path):
+    runs = plot.load_runs([runs_dir])
+    table_path = tmp_path / "docs" / "results.md"
+    table = plot.write_table(runs, table_path, steps=[3000, 5000], thresholds={"Pendulum-v1": -400})
+    assert table_path.read_text() == table
+    rows = {row.label: row for row in plot.summarize(runs, [3000, 5000], {"Pendulum-v1": -400})}
+    base, ablation = rows["cbdpi"], rows["cbdpi network.dueling=false"]
+
+    # base at 3000 (i = 2): -600 + (-100, 0, 100) -> mean -600, std sqrt(2/3) * 100
+    assert base.seeds == 3
+    assert base.at_steps[3000] == pytest.approx((-600.0, (2 / 3) ** 0.5 * 100, 3))
+    # first step >= -400: seed 0 at 5000 (-300), seeds 1, 2 at 4000 (-400, -300)
+    assert sorted(base.reached) == [4000, 4000, 5000] and base.median_steps == 4000
+    assert base.seconds == pytest.approx(110)
+    # ablation at 3000: (-1000, -800, -500); at 5000 only seeds 0, 1: (-600, -400)
+    assert ablation.at_steps[3000][0] == pytest.approx(-2300 / 3)
+    assert ablation.at_steps[5000] == pytest.approx((-500.0, 100.0, 2))
+    # seed 0 never reaches -400 (max -600); seed 1 at 5000, seed 2 at 4000 (-300)
+    assert sorted(ablation.reached) == [4000, 5000] and ablation.median_steps == 4500
+
+    assert "| label | seeds | return @ 3000 | return @ 5000 | steps to ≥ -400 | wall time (s) |" in table
+    assert "| cbdpi | 3 | -600.0 ± 81.6 | -200.0 ± 81.6 | 4000 (3/3) | 110 |" in table
+    assert "| cbdpi network.dueling=false | 3 | -766.7 ± 205.5 | -500.0 ± 100.0 (2/3) | 4500 (2/3) | 200 |" in table
+
+
+def test_default_steps_are_common_steps_of_the_shortest_run(runs_dir):
+    runs = plot.load_runs([runs_dir])
+    # shortest run: 4000 steps -> 25/50/75/100 % = 1000, 2000, 3000, 4000
+    assert plot.default_steps(runs) == [1000, 2000, 3000, 4000]
+    table = plot.write_table(runs)
+    assert "| cbdpi | 3 | -1000.0 ± 81.6 | -800.0 ± 81.6 | -600.0 ± 81.6 | -400.0 ± 81.6 | 110 |" in table
+
+
+def test_curves_mean_and_std_over_seeds(runs_dir):
+    groups = plot.group_runs(plot.load_runs([runs_dir]))
+    steps, mean, std = plot.mean_curve(groups["Pendulum-v1", "cbdpi network.dueling=false"])
+    assert steps.tolist() == [1000, 2000, 3000, 4000]  # the range every seed covers
+    assert mean.tolist() == pytest.approx([-1200 + 200 * i + 100 / 3 for i in range(4)])
+    assert std[0] == pytest.approx(205.48, abs=0.01)
+
+
+def test_cli_writes_png_and_table(runs_dir, tmp_path, capsys):
+    png, md = tmp_path / "out" / "curves.png", tmp_path / "out" / "results.md"
+    args = [str(runs_dir), "--out", str(png), "--table", str(md), "--threshold", "Pendulum-v1=-400,Other-v0=1"]
+    assert plot.main([*args, "--steps", "3000,5000"]) == 0
+    assert png.stat().st_size > 1000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "4500 (2/3)" in md.read_text()
+    assert "cbdpi.plot: 6 runs" in capsys.readouterr().out
+
+
+def test_no_run_found_is_a_one_line_error(tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    assert plot.main([str(tmp_path / "empty"), "--out", str(tmp_path / "x.png")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"cbdpi.plot: error: no run directory with evaluation returns found under {tmp_path / 'empty'}"
+    assert not (tmp_path / "x.png").exists()
+    with pytest.raises(plot.NoRunsError):
+        plot.load_runs([tmp_path / "empty"])
+
+
+def _benchmark(*args):
+    script = ROOT / "benchmarks" / "sample_efficiency.py"
+    return subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=120)
+
+
+def test_benchmark_dry_run_prints_the_pendulum_commands(tmp_path):
+    result = _benchmark("--dry-run", "--grid", "pendulum", "--out", str(tmp_path / "runs"), "eval.episodes=3")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.strip().splitlines()
+    assert len(lines) == 2
+    for line, algo in zip(lines, ("cbdpi", "sac")):
+        sweep_dir = tmp_path / "runs" / "Pendulum-v1" / algo
+        expected = f"train.py -m env=Pendulum-v1 algo={algo} seed=0,1,2 hydra.sweep.dir={sweep_dir} eval.episodes=3"
+        assert line.endswith(expected), line
+        assert "joblib" not in line
+    assert not (tmp_path / "runs").exists()
+
+
+def test_benchmark_dry_run_ablations_with_jobs(tmp_path):
+    result = _benchmark("--dry-run", "--grid", "ablations", "--jobs", "3", "--seeds", "0,1", "--out", str(tmp_path))
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.strip().splitlines()
+    switches = ("network.dueling=false", "loss.stabilize=false", "actor.kind=vae")
+    assert len(lines) == 3
+    for line, switch in zip(lines, switches):
+        assert f" {switch} " in line and " seed=0,1 " in line
+        assert "hydra/launcher=joblib hydra.launcher.n_jobs=3" in line
+
+
+def test_benchmark_plot_only(runs_dir, tmp_path):
+    png, md = tmp_path / "se.png", tmp_path / "se.md"
+    result = _benchmark("--plot-only", "--out", str(runs_dir), "--png", str(png), "--table", str(md))
+    assert result.returncode == 0, result.stderr
+    assert png.stat().st_size > 0
+    assert "steps to ≥ -200" in md.read_text()

@@ -1,0 +1,208 @@
+"""The SAC baseline (cbdpi/sac.py): actor modes, one update step, checkpoint state, learning."""
+
+import copy
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from cbdpi.builders import make_env, make_replay_buffer
+from cbdpi.evaluation import evaluate
+from cbdpi.sac import SACUpdater, make_sac_agent, make_sac_updater
+from cbdpi.schedule import NonFiniteLossError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _compose(overrides=()):
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose("config", overrides=["env=Pendulum-v1", "algo=sac", *overrides])
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return _compose()
+
+
+@pytest.fixture(scope="module")
+def transitions(cfg):
+    """300 random-policy Pendulum transitions (one episode boundary inside)."""
+    torch.manual_seed(0)
+    env = make_env(cfg.env, 0)
+    actor, _ = make_sac_agent(cfg, env)
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        return env.rollout(300, actor, break_when_any_done=False)
+
+
+def _build(cfg, seed=0):
+    env = make_env(cfg.env, seed)
+    actor, loss = make_sac_agent(cfg, env)
+    return env, actor, loss, make_sac_updater(cfg, loss)
+
+
+def _batch(cfg, transitions):
+    rb = make_replay_buffer(cfg)
+    rb.extend(transitions)
+    return rb
+
+
+def test_config_composes_sac(cfg):
+    assert cfg.algo == "sac"
+    assert cfg.replay_buffer.batch_size == 256 and cfg.replay_buffer.capacity == 100_000
+    assert list(cfg.sac.hidden) == [256, 256]
+
+
+def test_actor_random_and_deterministic_modes(cfg):
+    env, actor, loss, _ = _build(cfg)
+    low, high = env.action_spec.space.low, env.action_spec.space.high
+    obs = env.reset().expand(512).clone()
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        actions = actor(obs.clone())["action"]
+    assert actions.shape == (512, 1)
+    assert (actions >= low).all() and (actions <= high).all()
+    assert actions.std() > 0.1
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        first = actor(obs[:1].clone())
+        second = actor(obs[:1].clone())
+    assert torch.equal(first["action"], second["action"])
+    # the tanh of the Gaussian mean, scaled to the box
+    expected = low + (high - low) * (torch.tanh(first["loc"]) + 1) / 2
+    torch.testing.assert_close(first["action"], expected)
+    assert loss.target_entropy.item() == -1.0  # auto: -dim(A)
+
+
+def test_batched_env_sizes_from_one_env(cfg):
+    env = make_env(cfg.env, 0, num_envs=2)
+    actor, loss = make_sac_agent(cfg, env)
+    assert loss.target_entropy.item() == -1.0
+    with torch.no_grad():
+        rollout = env.rollout(3, actor)
+    assert rollout["action"].shape == (2, 3, 1)
+    env.close()
+
+
+def test_bootstrapping_stops_on_terminated_not_truncated(cfg):
+    _, _, loss, _ = _build(cfg)
+    est = loss.value_estimator
+    td = TensorDict(
+        {
+            "next": {
+                "reward": torch.ones(3, 1),
+                "terminated": torch.tensor([[True], [False], [False]]),
+                "truncated": torch.tensor([[False], [True], [False]]),
+                "done": torch.tensor([[True], [True], [False]]),
+                est.tensor_keys.value: torch.full((3, 1), 10.0),
+            }
+        },
+        [3],
+    )
+    torch.testing.assert_close(est.value_estimate(td), torch.tensor([[1.0], [1.0 + 0.99 * 10], [1.0 + 0.99 * 10]]))
+
+
+def test_one_update_steps_critics_targets_actor_and_alpha(cfg, transitions):
+    _, actor, loss, updater = _build(cfg)
+    batch = updater.sample(_batch(cfg, transitions))
+    assert batch.shape == (256,)
+    online_before = loss.qvalue_network_params.detach().clone()
+    target_before = loss.target_qvalue_network_params.detach().clone()
+    assert (target_before == online_before).all()  # SoftUpdate starts the targets as copies
+    actor_before = {k: v.detach().clone() for k, v in actor.named_parameters()}
+    alpha_before = loss.log_alpha.exp().item()
+
+    metrics = updater.update(batch)
+
+    assert set(metrics.keys()) == {"loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"}
+    assert all(v.shape == () and torch.isfinite(v) for v in metrics.values())
+    assert updater.num_updates == 1
+    online_after = loss.qvalue_network_params.detach()
+    target_after = loss.target_qvalue_network_params.detach()
+    for key, value in online_after.items(True, True):
+        assert not torch.equal(value, online_before[key]), key
+        expected = (1 - cfg.sac.tau) * target_before[key] + cfg.sac.tau * value  # Polyak step
+        torch.testing.assert_close(target_after[key], expected, rtol=1e-6, atol=1e-8)
+        assert not torch.equal(target_after[key], target_before[key]), key
+    # the acting policy shares its parameters with the loss
+    for name, param in actor.named_parameters():
+        assert not torch.equal(param, actor_before[name]), name
+    assert loss.log_alpha.exp().item() != alpha_before
+    assert metrics["alpha"].item() == pytest.approx(alpha_before)
+
+
+def test_state_dict_round_trip_reproduces_the_next_update(cfg, transitions):
+    rb = _batch(cfg, transitions)
+    _, _, loss_a, upd_a = _build(cfg)
+    upd_a.update(upd_a.sample(rb))
+    batch = upd_a.sample(rb)
+    saved_loss = copy.deepcopy(loss_a.state_dict())
+    saved_updater = copy.deepcopy(upd_a.state_dict())
+    assert any(key.startswith("target_qvalue_network_params") for key in saved_loss)
+    rng = torch.get_rng_state()
+    metrics_a = upd_a.update(batch)
+
+    torch.manual_seed(123)  # different initial weights, overwritten by the load
+    _, _, loss_b, upd_b = _build(cfg)
+    loss_b.load_state_dict(saved_loss)
+    upd_b.load_state_dict(saved_updater)
+    assert upd_b.num_updates == 1
+    torch.set_rng_state(rng)
+    metrics_b = upd_b.update(batch)
+
+    for key in metrics_a.keys():
+        assert torch.equal(metrics_a[key], metrics_b[key]), key
+    state_a, state_b = loss_a.state_dict(), loss_b.state_dict()
+    assert state_a.keys() == state_b.keys()
+    for key in state_a:
+        assert torch.equal(state_a[key], state_b[key]), key
+    assert upd_b.num_updates == 2
+
+
+def test_nan_reward_raises_naming_the_loss(cfg, transitions):
+    _, _, loss, updater = _build(cfg)
+    batch = updater.sample(_batch(cfg, transitions)).clone()
+    batch["next", "reward"][0] = float("nan")
+    before = loss.qvalue_network_params.detach().clone()
+    with pytest.raises(NonFiniteLossError, match=r"loss_qvalue became nan during update 1"):
+        updater.update(batch)
+    assert updater.num_updates == 0
+    assert (loss.qvalue_network_params.detach() == before).all()  # raised before any step
+
+
+def test_updater_is_sized_from_the_config(cfg):
+    _, _, loss, updater = _build(cfg)
+    assert isinstance(updater, SACUpdater)
+    assert updater.batch_size == 256 and updater.tau == cfg.sac.tau
+    assert all(group["lr"] == cfg.sac.lr for opt in updater.optimizers for group in opt.param_groups)
+
+
+def _train(env, actor, updater, rb, steps, random_steps):
+    """A plain loop: uniform-random actions, then the sampling actor; one update per step after."""
+    keys = ["observation", "action", ("next", "observation"), ("next", "reward"), ("next", "terminated")]
+    td = env.reset()
+    for step in range(steps):
+        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+            td = env.rand_action(td) if step < random_steps else actor(td)
+            td, next_td = env.step_and_maybe_reset(td)
+        rb.add(td.select(*keys, ("next", "done")))
+        td = next_td
+        if step >= random_steps:
+            updater.update(updater.sample(rb))
+
+
+def test_sac_learns_pendulum_in_3000_steps():
+    """CPU-sized (64x64 nets, batch 128, lr 1e-3; ~25 s on one core). Pendulum's deterministic
+    return varies a lot with the start states, hence a margin rather than a fixed level."""
+    cfg = _compose(["sac.hidden=[64,64]", "replay_buffer.batch_size=128", "sac.lr=1e-3"])
+    env, actor, _, updater = _build(cfg)
+    eval_env = make_env(cfg.env, 10_000)
+    before = evaluate(eval_env, actor, episodes=5)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # small nets: one thread is as fast, and unaffected by a busy machine
+    try:
+        _train(env, actor, updater, make_replay_buffer(cfg), steps=3000, random_steps=500)
+    finally:
+        torch.set_num_threads(threads)
+    after = evaluate(eval_env, actor, episodes=5)
+    assert after > before + 300, (before, after)
