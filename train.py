@@ -10,6 +10,7 @@ import json
 import math
 import os
 import random
+import shutil
 import signal
 import sys
 import threading
@@ -80,6 +81,8 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
     progress.update(eval_returns=[], seconds=0.0, wandb_id=None)
     saved = None
     if resume:
+        if cfg.replay_buffer.memmap:  # the killed run's live buffer files: the checkpoint's copy wins
+            shutil.rmtree(os.path.join(run_dir, "replay_buffer"), ignore_errors=True)
         saved = load_checkpoint(run_dir, replay_buffer)
         if saved["frames"] >= cfg.collector.total_frames:
             raise ConfigError(

@@ -4,7 +4,10 @@ Compares, in one run and on the same batch and random draws:
   fast    the training path: stacked ensemble, factorised state parts, torch.compile (default)
   eager   the same code with compile=false
   loop    a straightforward per-critic loop (cbdpi.reference: unstacked, unfactorised)
-and the actor's cost per env step (4096 candidates). Prints one JSON line.
+and the actor's cost per env step (4096 candidates); then the cost of one env step (update +
+acting + sampling the batch), a hand count of the update's FLOPs against this machine's fp32
+matmul peak (a large ``torch.mm``, measured in the same run), the peak memory, and one update of the
+SAC baseline (the paper's: 2x256, batch 256) for context. Prints one JSON line.
 
     python benchmarks/update_step.py [--critics 16 --batch 512 --repeats 5]
 """
@@ -15,6 +18,7 @@ import argparse
 import copy
 import json
 import platform
+import resource
 import time
 
 import torch
@@ -42,6 +46,65 @@ def build(args, compile):
         compile=compile,
     )
     return loss, CBDPIUpdater(loss, batch_size=args.batch, compile=compile)
+
+
+def update_flops(nc, n, obs, act, hidden, latent=8, greedy=200, vae_samples=50, steps=10) -> dict:
+    """FLOPs of one update as the fast path computes it (2 per multiply-add, a backward pass = 2
+    forward passes, one hidden layer, biases and element-wise ops ignored).
+
+    A dueling critic on K actions of one state: the state halves (V's layer and the Ã stream's
+    state half) once, then per action the action half and the output. Fits evaluate every pair
+    in full (no state sharing) forward and backward.
+    """
+    h = hidden
+
+    def q_on_actions(k):  # one Q network, one state, k actions
+        return 2 * (2 * obs * h) + 2 * h + k * (2 * act * h + 2 * h)
+
+    q_pair = 2 * obs * h + 2 * h + 2 * (obs + act) * h + 2 * h  # V + Ã on one (s, a)
+    pi_pair = 2 * (obs + act) * h + 2 * h
+    encoder = 2 * (obs + act) * h + 2 * h * 2 * latent
+    decoder_state, decoder_sample = 2 * obs * h, 2 * latent * h + 2 * h * act
+    states = nc * n
+    flops = {
+        "vae_fit": steps * 3 * n * (encoder + decoder_state + decoder_sample),
+        # V(s'): 50 decoded actions, min(Q^A, Q^B) on them; Q^A on (s, a) and (s, uniform)
+        "targets": states * (decoder_state + vae_samples * decoder_sample + 2 * q_on_actions(vae_samples))
+        + states * q_on_actions(2),
+        "critic_fits": nc * steps * 3 * 2 * n * q_pair,
+        "greedy": states * 2 * q_on_actions(greedy),
+        "actor_targets_and_fits": nc * (2 * n * pi_pair + steps * 3 * 2 * n * pi_pair),
+    }
+    flops["total"] = sum(flops.values())
+    return flops
+
+
+def matmul_peak_gflops(size=2048, repeats=5) -> float:
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    torch.mm(a, b)
+    ms = timed(lambda: torch.mm(a, b), repeats)
+    return 2 * size**3 / (ms / 1000) / 1e9
+
+
+def sac_update_ms(repeats) -> float:
+    """One update of the SAC baseline (cbdpi.sac, the paper's settings) on BipedalWalker shapes."""
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    from cbdpi.builders import make_agent, make_env, make_updater
+
+    conf = Path(__file__).resolve().parents[1] / "conf"
+    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+        cfg = compose("config", overrides=["env=BipedalWalker-v3", "algo=sac"])
+    env = make_env(cfg.env, 0)
+    actor, loss = make_agent(cfg, env)
+    updater = make_updater(cfg, loss)
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(1000))
+    buffer.extend(env.rollout(1000, break_when_any_done=False))
+    updater.update(updater.sample(buffer))
+    return timed(lambda: updater.update(updater.sample(buffer)), repeats)
 
 
 def timed(fn, repeats):
@@ -91,6 +154,7 @@ def main():
     updater.update(batch)  # both Q^A slots
     result["compile_s"] = round(time.perf_counter() - start, 1)
     result["fast_ms"] = round(timed(lambda: updater.update(batch), args.repeats), 1)
+    result["peak_rss_mb_fast"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
 
     eager_loss, eager_updater = build(args, compile=False)
     eager_updater.update(batch)
@@ -106,8 +170,26 @@ def main():
     actor(obs)
     result["act_ms"] = round(timed(lambda: actor(obs.clone()), 20), 2)
 
-    result["loop_over_fast"] = round(result["loop_ms"] / result["fast_ms"], 2)
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(100_000))
+    buffer.extend(batch.reshape(-1).expand(12, nc * n).reshape(-1)[:100_000].clone())
+    result["sample_ms"] = round(timed(lambda: updater.sample(buffer), args.repeats), 2)
+    overhead = result["act_ms"] + result["sample_ms"]
+    result["env_step_fast_ms"] = round(result["fast_ms"] + overhead, 1)
+    result["env_step_loop_ms"] = round(result["loop_ms"] + overhead, 1)
+    result["loop_over_fast"] = round(result["env_step_loop_ms"] / result["env_step_fast_ms"], 2)
     result["loop_over_eager"] = round(result["loop_ms"] / result["eager_ms"], 2)
+
+    flops = update_flops(nc, n, args.obs_dim, args.action_dim, args.hidden)
+    result["update_gflop"] = round(flops["total"] / 1e9, 2)
+    result["gflop_by_part"] = {k: round(v / 1e9, 2) for k, v in flops.items() if k != "total"}
+    result["matmul_peak_gflops"] = round(matmul_peak_gflops(), 1)
+    result["fast_gflops"] = round(flops["total"] / (result["fast_ms"] / 1000) / 1e9, 1)
+    result["fraction_of_peak"] = round(result["fast_gflops"] / result["matmul_peak_gflops"], 3)
+    result["ms_at_peak"] = round(flops["total"] / (result["matmul_peak_gflops"] * 1e9) * 1000, 1)
+    result["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+    result["sac_update_ms"] = round(sac_update_ms(args.repeats * 4), 1)
     print(json.dumps(result))
 
 

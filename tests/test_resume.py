@@ -166,3 +166,21 @@ def test_rewind_csv_logs_drops_rows_after_the_checkpoint(tmp_path):
     (log / "return.csv").write_text("30,-1.0\n60,-2.0\n90,-3.0\n12")  # last line half written
     rewind_csv_logs(str(tmp_path), 60)
     assert (log / "return.csv").read_text() == "30,-1.0\n60,-2.0\n"
+
+
+def test_resume_with_a_memory_mapped_buffer(tmp_path):
+    from hydra import compose, initialize_config_dir
+
+    sys.path.insert(0, str(ROOT))
+    from train import train
+
+    overrides = [*SMALL, "replay_buffer.memmap=true", "collector.total_frames=150", "checkpoint.interval=0"]
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("config", overrides=overrides)
+        longer = compose("config", overrides=[*overrides, "collector.total_frames=250"])
+    train(cfg, str(tmp_path))
+    assert (tmp_path / "replay_buffer").is_dir()  # the live buffer is on disk under the run
+    state = torch.load(Path(latest_checkpoint(str(tmp_path))) / "state.pt", weights_only=False)
+    summary = train(longer, str(tmp_path), resume=True)
+    assert state["frames"] == 150 and summary["frames"] == 250
+    assert summary["updates"] == state["updater"]["num_updates"] + 100
