@@ -49,9 +49,29 @@ OmegaConf.register_new_resolver(
 )
 
 
-def _stop_on_sigterm(signum, frame):
-    # A cluster scheduler or `kill` ends the run the way Ctrl-C does: checkpoint, then exit.
-    raise KeyboardInterrupt
+class StopRequest:
+    """Ctrl-C (SIGINT) or SIGTERM (``kill``, a cluster's time limit) asks the run to stop: it
+    finishes the env step and update under way, saves a checkpoint, then exits, so a checkpoint
+    never holds half an update. A second signal stops at once (the last checkpoint is kept)."""
+
+    def __init__(self):
+        self.signal = None
+        self._previous = {}
+
+    def __call__(self, signum, frame):
+        if self.signal is not None:
+            raise KeyboardInterrupt
+        self.signal = signum
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():  # signals reach the main thread only
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, self)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
 
 
 def _collector_state(collector) -> dict | None:
@@ -62,8 +82,6 @@ def _collector_state(collector) -> dict | None:
 
 def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
     validate_config(cfg)
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _stop_on_sigterm)
     tune_malloc()
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
@@ -117,60 +135,66 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
             replay_buffer,
         )
 
-    guard = NonFiniteGuard()
+    guard, stop = NonFiniteGuard(), StopRequest()
     frames, first_frames, interrupted, failure = progress["frames"], progress["frames"], False, None
     start, seconds_before = time.perf_counter(), progress["seconds"]
     pbar = tqdm(total=cfg.collector.total_frames, initial=frames, desc="frames", dynamic_ncols=True, disable=None)
     try:
-        for data in collector:
-            data = data.reshape(-1)
-            replay_buffer.extend(data)
-            frames += data.numel()
-            progress["frames"] = frames
-            pbar.update(data.numel())
+        with stop:
+            for data in collector:
+                data = data.reshape(-1)
+                replay_buffer.extend(data)
+                frames += data.numel()
+                progress["frames"] = frames
+                pbar.update(data.numel())
 
-            metrics = {}
-            done = data["next", "done"].squeeze(-1)
-            if done.any():
-                progress["last_return"] = data["next", "episode_reward"][done].mean().item()
-                metrics["train/episode_return"] = progress["last_return"]
-            learning = frames >= cfg.collector.init_random_frames and len(replay_buffer) >= updater.batch_size
-            if learning:
-                for _ in range(cfg.schedule.updates_per_batch):
-                    guard.remember({"loss": loss.state_dict(), "updater": updater.state_dict(), "rng": rng_state()})
-                    update_metrics = updater.update(updater.sample(replay_buffer))
-                    guard.check(loss, updater.num_updates)
-                if cfg.collector.num_collectors > 1:
-                    collector.update_policy_weights_()
-            elapsed = time.perf_counter() - start
-            if learning and frames - progress["last_log"] >= cfg.logger.log_interval:
-                metrics.update({f"train/{k}": v.item() for k, v in update_metrics.items()})
-                metrics.update(
-                    {
-                        "train/updates": updater.num_updates,
-                        "perf/env_steps_per_s": (frames - first_frames) / elapsed,
-                        "perf/updates_per_s": updater.num_updates / (seconds_before + elapsed),
-                    }
+                metrics = {}
+                done = data["next", "done"].squeeze(-1)
+                if done.any():
+                    progress["last_return"] = data["next", "episode_reward"][done].mean().item()
+                    metrics["train/episode_return"] = progress["last_return"]
+                learning = frames >= cfg.collector.init_random_frames and len(replay_buffer) >= updater.batch_size
+                if learning:
+                    for _ in range(cfg.schedule.updates_per_batch):
+                        guard.remember({"loss": loss.state_dict(), "updater": updater.state_dict(), "rng": rng_state()})
+                        update_metrics = updater.update(updater.sample(replay_buffer))
+                        guard.check(loss, updater.num_updates)
+                    if cfg.collector.num_collectors > 1:
+                        collector.update_policy_weights_()
+                elapsed = time.perf_counter() - start
+                if learning and frames - progress["last_log"] >= cfg.logger.log_interval:
+                    metrics.update({f"train/{k}": v.item() for k, v in update_metrics.items()})
+                    metrics.update(
+                        {
+                            "train/updates": updater.num_updates,
+                            "perf/env_steps_per_s": (frames - first_frames) / elapsed,
+                            "perf/updates_per_s": updater.num_updates / (seconds_before + elapsed),
+                        }
+                    )
+                    progress["last_log"] = frames
+                if cfg.eval.interval and frames % cfg.eval.interval < data.numel():
+                    progress["last_eval"] = _evaluate(cfg, eval_env, actor, frames)
+                    metrics["eval/return"] = progress["last_eval"]
+                    progress["eval_returns"].append([frames, progress["last_eval"]])
+                if logger is not None:
+                    for key, value in metrics.items():
+                        logger.log_scalar(key, value, step=frames)
+                if cfg.checkpoint.interval and frames % cfg.checkpoint.interval < data.numel():
+                    checkpoint()
+                pbar.set_postfix(
+                    ret=f"{progress['last_return']:.1f}",
+                    eval=f"{progress['last_eval']:.1f}",
+                    sps=f"{(frames - first_frames) / elapsed:.2f}",
+                    ups=f"{updater.num_updates / (seconds_before + elapsed):.2f}",
                 )
-                progress["last_log"] = frames
-            if cfg.eval.interval and frames % cfg.eval.interval < data.numel():
-                progress["last_eval"] = _evaluate(cfg, eval_env, actor, frames)
-                metrics["eval/return"] = progress["last_eval"]
-                progress["eval_returns"].append([frames, progress["last_eval"]])
-            if logger is not None:
-                for key, value in metrics.items():
-                    logger.log_scalar(key, value, step=frames)
-            if cfg.checkpoint.interval and frames % cfg.checkpoint.interval < data.numel():
-                checkpoint()
-            pbar.set_postfix(
-                ret=f"{progress['last_return']:.1f}",
-                eval=f"{progress['last_eval']:.1f}",
-                sps=f"{(frames - first_frames) / elapsed:.2f}",
-                ups=f"{updater.num_updates / (seconds_before + elapsed):.2f}",
-            )
-    except KeyboardInterrupt:
-        interrupted = True
-        print(f"cbdpi: interrupted at frame {frames}: saving a checkpoint", file=sys.stderr)
+                if stop.signal is not None:
+                    interrupted = True
+                    print(f"cbdpi: interrupted at frame {frames}: saving a checkpoint", file=sys.stderr)
+                    break
+    except KeyboardInterrupt:  # a second signal: stop now, mid-update, keeping the last checkpoint
+        print(f"cbdpi: stopped at frame {frames} without a new checkpoint; the last one is kept", file=sys.stderr)
+        _close(logger)
+        raise
     except NonFiniteLossError as err:
         failure = err
     finally:
@@ -244,6 +268,8 @@ def main(cfg: DictConfig) -> float:
     except (ConfigError, NonFiniteLossError) as err:
         print(f"cbdpi: error: {err}", file=sys.stderr)
         sys.exit(2)
+    except KeyboardInterrupt:
+        sys.exit(130)
     return summary["last_eval_return"]  # the value a Hydra sweeper would optimise
 
 

@@ -94,7 +94,8 @@ def test_same_seed_same_logs_and_parameters(straight_run, tmp_path):
     assert first_eval.startswith("150,") and first_eval != logs["eval/return.csv"].splitlines()[0]
 
 
-def test_sigkill_then_resume_equals_straight_run(straight_run, tmp_path):
+@pytest.mark.parametrize("stop_signal", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
+def test_stop_then_resume_equals_straight_run(straight_run, tmp_path, stop_signal):
     run_dir = tmp_path / "killed"
     process = subprocess.Popen(
         _command(*SMALL, f"hydra.run.dir={run_dir}"),
@@ -108,11 +109,15 @@ def test_sigkill_then_resume_equals_straight_run(straight_run, tmp_path):
         assert process.poll() is None, process.stderr.read().decode()[-3000:]
         assert time.monotonic() < deadline
         time.sleep(0.02)
-    process.send_signal(signal.SIGKILL)
-    process.wait()
-    process.stderr.close()
+    process.send_signal(stop_signal)
+    _, stderr = process.communicate(timeout=120)
     killed_at = int(Path(latest_checkpoint(str(run_dir))).name)
-    assert killed_at < 600 and not (run_dir / "summary.json").exists()  # it really died mid-run
+    assert killed_at < 600  # it really stopped mid-run
+    if stop_signal == signal.SIGKILL:
+        assert not (run_dir / "summary.json").exists()
+    else:  # SIGTERM: finish the step under way, checkpoint there, exit cleanly
+        assert process.returncode == 0 and b"interrupted at frame" in stderr, stderr[-2000:]
+        assert json.loads((run_dir / "summary.json").read_text())["frames"] == killed_at
 
     result = _run([f"resume={run_dir}"], tmp_path)
     assert "cannot be restored mid-episode" not in result.stderr
