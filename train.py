@@ -22,6 +22,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
 from tqdm import tqdm
 
 from cbdpi.builders import (
@@ -74,7 +75,7 @@ class StopRequest:
             signal.signal(sig, handler)
 
 
-def _collector_state(collector) -> dict | None:
+def _collector_state(collector) -> TensorDictBase | None:
     # The carrier is the tensordict the collector steps from; an exact resume puts the replayed
     # env's tensordict there (TorchRL itself starts a new episode on load_state_dict).
     return getattr(collector, "_carrier", None)
@@ -114,10 +115,11 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
     if saved is not None:
         _restore_envs(collector, env, eval_env, saved)
         rewind_csv_logs(os.path.join(run_dir, cfg.logger.exp_name), saved["frames"])
-        set_rng_state(saved["rng"])  # last: building everything above drew random numbers
     logger = make_logger(cfg, run_dir, progress["wandb_id"])
     if cfg.logger.backend == "wandb":
         progress["wandb_id"] = logger.experiment.id
+    if saved is not None:
+        set_rng_state(saved["rng"])  # last: building everything above drew random numbers
     OmegaConf.save(cfg, os.path.join(run_dir, "config.yaml"), resolve=True)
 
     def checkpoint(learning_state=None):
