@@ -199,6 +199,14 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
         raise
     except NonFiniteLossError as err:
         failure = err
+    except Exception:
+        if stop.signal is None:
+            raise
+        # Ctrl-C reaches the whole process group: it also kills the C++ compiler torch.compile
+        # runs during the first updates, which fails that update. Stop as a second signal would.
+        print(f"cbdpi: interrupted at frame {frames} while compiling: no new checkpoint", file=sys.stderr)
+        _close(logger)
+        raise KeyboardInterrupt from None
     finally:
         pbar.close()
         collector.shutdown()
