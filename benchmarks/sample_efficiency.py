@@ -91,6 +91,7 @@ def main(argv=None) -> int:
     parser.add_argument("--plot-only", action="store_true", help="run nothing; plot what --out holds")
     parser.add_argument("--png", type=Path, default=ROOT / "docs" / "sample_efficiency.png")
     parser.add_argument("--table", type=Path, default=ROOT / "docs" / "sample_efficiency.md")
+    parser.add_argument("--steps", help="env steps of the table's columns, e.g. 2000,5000,10000,15000")
     parser.add_argument("overrides", nargs="*", help="extra train.py overrides for every command")
     args = parser.parse_args(argv)
     if not re.fullmatch(r"\d+(,\d+)*", args.seeds):
@@ -114,6 +115,8 @@ def main(argv=None) -> int:
 
     thresholds = [",".join(f"{env}={value:g}" for env, value in THRESHOLDS.items())]
     plot_args = [str(out), "--out", str(args.png), "--table", str(args.table)]
+    if args.steps:
+        plot_args += ["--steps", args.steps]
     status = plot.main([*plot_args, *(a for t in thresholds for a in ("--threshold", t))])
     if failed:
         print(f"sample_efficiency: {len(failed)} sweep(s) failed:\n  " + "\n  ".join(failed), file=sys.stderr)

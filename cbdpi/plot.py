@@ -82,7 +82,13 @@ def _is_ignored(override: str) -> bool:
 
 def run_label(algo: str, overrides: Iterable[str]) -> str:
     """``algo`` followed by the experiment-changing overrides, sorted: ``cbdpi loss.stabilize=false``."""
-    return " ".join([algo, *sorted(o for o in overrides if not _is_ignored(o))])
+    return " ".join([algo, *sorted(_normalised(o) for o in overrides if not _is_ignored(o))])
+
+
+def _normalised(override: str) -> str:
+    # Hydra writes a multirun job's `x=false` as `x=False`: one setting, one label
+    key, sep, value = override.partition("=")
+    return f"{key}={value.lower()}" if sep and value in ("True", "False") else override
 
 
 def _find_run_dirs(path: Path) -> list[Path]:
