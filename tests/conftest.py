@@ -1,5 +1,11 @@
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
 
 from cbdpi.actor import DiscriminatorNetwork
 from cbdpi.box import ActionBox
@@ -23,3 +29,52 @@ def make_loss(num_critics=3, obs_dim=5, action_dim=2, hidden=(16,), rho=4.0, com
 @pytest.fixture(autouse=True)
 def _seed():
     torch.manual_seed(0)
+
+
+# ------------------------------------------------------------------ train.py, end to end
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # `from train import train` in the tests
+
+# The real configs with everything made tiny: a run of a few seconds on 2 cores.
+TINY = [
+    "critics=2",
+    "compile=false",
+    "replay_buffer.batch_size=16",
+    "collector.total_frames=60",
+    "collector.init_random_frames=20",
+    "schedule.critic_gradient_steps=2",
+    "schedule.actor_gradient_steps=2",
+    "schedule.vae_gradient_steps=2",
+    "loss.num_greedy_samples=8",
+    "loss.num_vae_samples=4",
+    "actor.num_candidates=64",
+    "network.critic_hidden=[16]",
+    "network.actor_hidden=[16]",
+    "network.vae_hidden=[16]",
+    "eval.interval=30",
+    "eval.episodes=1",
+    "logger.log_interval=10",
+    "checkpoint.interval=40",
+]
+
+
+def compose_config(overrides=()):
+    """conf/config.yaml composed by Hydra with ``overrides``, as train.py would see it."""
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose("config", overrides=list(overrides))
+
+
+def train_command(*args) -> list[str]:
+    return [sys.executable, str(ROOT / "train.py"), *args]
+
+
+def train_env(**extra) -> dict:
+    """The environment of a train.py subprocess: this checkout importable, wandb quiet."""
+    return dict(os.environ, PYTHONPATH=str(ROOT), WANDB_SILENT="true", **extra)
+
+
+def run_train(args, cwd, timeout=300, **extra_env) -> subprocess.CompletedProcess:
+    """``python train.py *args`` in ``cwd``, output captured."""
+    return subprocess.run(
+        train_command(*args), cwd=cwd, env=train_env(**extra_env), capture_output=True, text=True, timeout=timeout
+    )

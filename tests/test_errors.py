@@ -1,11 +1,9 @@
 """Bad input gets one clear line naming the setting; the README's error table is these cases."""
 
-import sys
 from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from torchrl.envs import GymEnv, Transform, TransformedEnv
 
@@ -13,31 +11,12 @@ from cbdpi.checkpoint import CHECKPOINT_DIR, LATEST, latest_checkpoint
 from cbdpi.errors import ConfigError, resume_config
 from cbdpi.guard import NonFiniteGuard
 from cbdpi.schedule import NonFiniteLossError
+from conftest import ROOT, compose_config
+from conftest import TINY as TINY_RUN
+from train import train
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from train import train  # noqa: E402
-
-TINY = [
-    "env=Pendulum-v1",
-    "critics=2",
-    "compile=false",
-    "replay_buffer.batch_size=16",
-    "collector.total_frames=60",
-    "collector.init_random_frames=20",
-    "schedule.critic_gradient_steps=2",
-    "schedule.actor_gradient_steps=2",
-    "schedule.vae_gradient_steps=2",
-    "loss.num_greedy_samples=8",
-    "loss.num_vae_samples=4",
-    "actor.num_candidates=64",
-    "network.critic_hidden=[16]",
-    "network.actor_hidden=[16]",
-    "network.vae_hidden=[16]",
-    "eval.interval=0",
-    "logger.backend=none",
-    "checkpoint.interval=40",
-]
+# Pendulum, no evaluation, no logger: the errors come from building the run, not from running it
+TINY = ["env=Pendulum-v1", *TINY_RUN, "eval.interval=0", "logger.backend=none"]
 
 # (what the user typed on top of TINY, the start of the one-line error). README.md shows each.
 BAD_CONFIGS = [
@@ -78,14 +57,9 @@ if not torch.cuda.is_available():
     BAD_CONFIGS.append(("device=cuda", "device='cuda': CUDA is not available on this machine (use device=cpu or auto)"))
 
 
-def _compose(overrides):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        return compose("config", overrides=overrides)
-
-
 @pytest.mark.parametrize("override, message", BAD_CONFIGS, ids=[o for o, _ in BAD_CONFIGS])
 def test_bad_config_is_a_clear_error(tmp_path, override, message):
-    cfg = _compose([*TINY, override])
+    cfg = compose_config([*TINY, override])
     with pytest.raises(ConfigError) as err:
         train(cfg, str(tmp_path))
     assert str(err.value).startswith(message) and "\n" not in str(err.value)
@@ -94,12 +68,12 @@ def test_bad_config_is_a_clear_error(tmp_path, override, message):
 def _finished_run(tmp_path) -> Path:
     run_dir = tmp_path / "run"
     run_dir.mkdir()
-    train(_compose(TINY), str(run_dir))
+    train(compose_config(TINY), str(run_dir))
     return run_dir
 
 
 def test_resume_errors(tmp_path, monkeypatch):
-    cfg = _compose([*TINY, "resume=x"])
+    cfg = compose_config([*TINY, "resume=x"])
     monkeypatch.chdir(tmp_path)
     with pytest.raises(ConfigError, match=r"^resume='x': no such directory$"):
         resume_config(cfg, str(tmp_path / "x"), ["resume=x"])
@@ -108,7 +82,7 @@ def test_resume_errors(tmp_path, monkeypatch):
         resume_config(cfg, str(tmp_path / "x"), ["resume=x"])
 
     run_dir = _finished_run(tmp_path)
-    longer = _compose([*TINY, "resume=x", "collector.total_frames=100"])
+    longer = compose_config([*TINY, "resume=x", "collector.total_frames=100"])
     saved = resume_config(longer, str(run_dir), ["resume=x", "collector.total_frames=100"])
     assert saved.collector.total_frames == 100 and saved.critics == 2 and saved.resume is None
     with pytest.raises(ConfigError, match=r"^critics: cannot change when resuming \(resume='x'\); only "):
@@ -145,7 +119,7 @@ def nan_reward_pendulum(name, device="cpu", **kwargs):
 
 def test_nan_stops_the_run_naming_the_term_and_saves_the_last_good_state(tmp_path):
     constructor = f"{__name__}.nan_reward_pendulum"
-    cfg = _compose([*TINY, f"env.constructor={constructor}", "checkpoint.interval=0"])
+    cfg = compose_config([*TINY, f"env.constructor={constructor}", "checkpoint.interval=0"])
     with pytest.raises(
         NonFiniteLossError, match=r"^loss_critic became nan during update \d+: .*the last good state"
     ) as e:

@@ -9,8 +9,8 @@ import pytest
 import yaml
 
 from cbdpi import plot
+from conftest import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 STEPS = [1000, 2000, 3000, 4000, 5000]
 OFFSETS = {"base": (-100.0, 0.0, 100.0), "ablation": (-200.0, 0.0, 300.0)}
 

@@ -4,7 +4,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -12,8 +11,8 @@ import pytest
 import torch
 
 from cbdpi.checkpoint import latest_checkpoint, rewind_csv_logs, save_checkpoint
-
-ROOT = Path(__file__).resolve().parents[1]
+from conftest import compose_config, run_train, train_command, train_env
+from train import train
 
 # Pendulum episodes are 200 steps: checkpoints at 120, 240, ... fall mid-episode, so a resume must
 # restore a running simulator, not just start a new episode.
@@ -41,16 +40,8 @@ SMALL = [
 ]
 
 
-def _command(*args):
-    return [sys.executable, str(ROOT / "train.py"), *args]
-
-
-def _env():
-    return dict(os.environ, PYTHONPATH=str(ROOT))
-
-
 def _run(args, cwd):
-    result = subprocess.run(_command(*args), cwd=cwd, env=_env(), capture_output=True, text=True, timeout=300)
+    result = run_train(args, cwd)
     assert result.returncode == 0, result.stderr[-3000:]
     return result
 
@@ -98,9 +89,9 @@ def test_same_seed_same_logs_and_parameters(straight_run, tmp_path):
 def test_stop_then_resume_equals_straight_run(straight_run, tmp_path, stop_signal):
     run_dir = tmp_path / "killed"
     process = subprocess.Popen(
-        _command(*SMALL, f"hydra.run.dir={run_dir}"),
+        train_command(*SMALL, f"hydra.run.dir={run_dir}"),
         cwd=tmp_path,
-        env=_env(),
+        env=train_env(),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )
@@ -131,18 +122,14 @@ def test_stop_then_resume_equals_straight_run(straight_run, tmp_path, stop_signa
     assert (run_dir / ".hydra" / "overrides.yaml").read_text().count("resume") == 0  # original kept
 
 
-def test_finished_run_is_not_restarted_and_can_be_extended(straight_run, tmp_path):
-    result = subprocess.run(
-        _command(f"resume={straight_run}"), cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=120
-    )
+def test_finished_run_is_not_restarted_and_its_settings_cannot_change(straight_run, tmp_path):
+    result = run_train([f"resume={straight_run}"], tmp_path, timeout=120)
     assert result.returncode == 2
     assert result.stderr.strip().splitlines()[-1] == (
         f"cbdpi: error: resume={str(straight_run)!r}: this run already finished (600 of 600 frames); "
         "pass collector.total_frames=<more> to extend it"
     )
-    result = subprocess.run(
-        _command(f"resume={straight_run}", "critics=4"), cwd=tmp_path, env=_env(), capture_output=True, text=True
-    )
+    result = run_train([f"resume={straight_run}", "critics=4"], tmp_path, timeout=120)
     assert result.returncode == 2 and "critics: cannot change when resuming" in result.stderr
 
 
@@ -174,15 +161,9 @@ def test_rewind_csv_logs_drops_rows_after_the_checkpoint(tmp_path):
 
 
 def test_resume_with_a_memory_mapped_buffer(tmp_path):
-    from hydra import compose, initialize_config_dir
-
-    sys.path.insert(0, str(ROOT))
-    from train import train
-
     overrides = [*SMALL, "replay_buffer.memmap=true", "collector.total_frames=150", "checkpoint.interval=0"]
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("config", overrides=overrides)
-        longer = compose("config", overrides=[*overrides, "collector.total_frames=250"])
+    cfg = compose_config(overrides)
+    longer = compose_config([*overrides, "collector.total_frames=250"])
     train(cfg, str(tmp_path))
     assert (tmp_path / "replay_buffer").is_dir()  # the live buffer is on disk under the run
     state = torch.load(Path(latest_checkpoint(str(tmp_path))) / "state.pt", weights_only=False)

@@ -1,11 +1,9 @@
 """The SAC baseline (cbdpi/sac.py): actor modes, one update step, checkpoint state, learning."""
 
 import copy
-from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -13,13 +11,11 @@ from cbdpi.builders import make_env, make_replay_buffer
 from cbdpi.evaluation import evaluate
 from cbdpi.sac import SACUpdater, make_sac_agent, make_sac_updater
 from cbdpi.schedule import NonFiniteLossError
-
-ROOT = Path(__file__).resolve().parents[1]
+from conftest import compose_config
 
 
 def _compose(overrides=()):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        return compose("config", overrides=["env=Pendulum-v1", "algo=sac", *overrides])
+    return compose_config(["env=Pendulum-v1", "algo=sac", *overrides])
 
 
 @pytest.fixture(scope="module")

@@ -2,79 +2,39 @@
 TorchRL env families (DeepMind Control), devices."""
 
 import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from cbdpi.builders import make_env, resolve_device
 from cbdpi.env_state import env_state, restore_env
+from conftest import TINY as TINY_RUN
+from conftest import compose_config, run_train
+from train import train
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from train import train  # noqa: E402
-
-TINY = [
-    "critics=2",
-    "compile=false",
-    "replay_buffer.batch_size=16",
-    "collector.total_frames=40",
-    "collector.init_random_frames=20",
-    "schedule.critic_gradient_steps=2",
-    "schedule.actor_gradient_steps=2",
-    "schedule.vae_gradient_steps=2",
-    "loss.num_greedy_samples=8",
-    "loss.num_vae_samples=4",
-    "actor.num_candidates=64",
-    "network.critic_hidden=[16]",
-    "network.actor_hidden=[16]",
-    "network.vae_hidden=[16]",
-    "eval.interval=40",
-    "eval.episodes=1",
-    "logger.log_interval=10",
-    "checkpoint.interval=0",
-]
-
-
-def _compose(overrides):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        return compose("config", overrides=overrides)
-
-
-def _run(args, cwd, timeout=300, **env):
-    return subprocess.run(
-        [sys.executable, str(ROOT / "train.py"), *args],
-        cwd=cwd,
-        env=dict(os.environ, PYTHONPATH=str(ROOT), WANDB_SILENT="true", **env),
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
+# 40 frames, one evaluation at the end, no periodic checkpoint
+TINY = [*TINY_RUN, "collector.total_frames=40", "eval.interval=40", "checkpoint.interval=0"]
 
 
 def test_batched_envs_serial_and_parallel_agree(tmp_path):
     overrides = ["env=Pendulum-v1", *TINY, "env.num_envs=2", "collector.frames_per_batch=2"]
-    serial = train(_compose(overrides), str(tmp_path / "serial"))
-    parallel = train(_compose([*overrides, "env.parallel=true"]), str(tmp_path / "parallel"))
+    serial = train(compose_config(overrides), str(tmp_path / "serial"))
+    parallel = train(compose_config([*overrides, "env.parallel=true"]), str(tmp_path / "parallel"))
     assert serial["frames"] == parallel["frames"] == 40
     assert serial["updates"] == 11  # one update per batch of 2 frames, from frame 20 on
     assert serial["eval_returns"] == parallel["eval_returns"]  # same seeds, other processes
 
 
 def test_several_collector_processes(tmp_path):
-    cfg = _compose(["env=Pendulum-v1", *TINY, "collector.num_collectors=2", "collector.frames_per_batch=2"])
+    cfg = compose_config(["env=Pendulum-v1", *TINY, "collector.num_collectors=2", "collector.frames_per_batch=2"])
     summary = train(cfg, str(tmp_path))
     assert summary["frames"] == 40 and summary["updates"] == 11 and len(summary["eval_returns"]) == 1
 
 
 def test_submitit_local_multirun_of_four_jobs(tmp_path):
     sweep = tmp_path / "sweep"
-    result = _run(
+    result = run_train(
         ["-m", "hydra/launcher=submitit_local", "env=Pendulum-v1", *TINY, "seed=0,1", "critics=1,2"]
         + [f"hydra.sweep.dir={sweep}"],
         tmp_path,
@@ -89,7 +49,7 @@ def test_submitit_local_multirun_of_four_jobs(tmp_path):
 
 def test_joblib_launcher_and_wandb_groups_a_sweep(tmp_path):
     sweep = tmp_path / "sweep"
-    result = _run(
+    result = run_train(
         ["-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "env=Pendulum-v1", *TINY, "seed=0,1"]
         + ["logger.backend=wandb", f"hydra.sweep.dir={sweep}"],
         tmp_path,
@@ -106,7 +66,7 @@ def test_joblib_launcher_and_wandb_groups_a_sweep(tmp_path):
 
 def test_deepmind_control_env_composes(tmp_path):
     pytest.importorskip("dm_control")
-    cfg = _compose(["env=cheetah-run", *TINY, "eval.interval=0"])
+    cfg = compose_config(["env=cheetah-run", *TINY, "eval.interval=0"])
     env = make_env(cfg.env, 0)
     assert env.observation_spec["observation"].shape == (17,)  # position (8) + velocity (9)
     summary = train(cfg, str(tmp_path))
@@ -117,7 +77,7 @@ def test_deepmind_control_env_composes(tmp_path):
 def test_env_state_replay_restores_a_running_episode(env_name):
     if env_name == "cheetah-run":
         pytest.importorskip("dm_control")
-    cfg = _compose([f"env={env_name}"])
+    cfg = compose_config([f"env={env_name}"])
     env = make_env(cfg.env, 3)
     torch.manual_seed(0)
     td = env.reset()
@@ -144,9 +104,9 @@ def test_devices():
 def test_resuming_batched_envs_starts_new_episodes_with_a_warning(tmp_path):
     overrides = ["env=Pendulum-v1", *TINY, "env.num_envs=2", "collector.frames_per_batch=2", "checkpoint.interval=20"]
     run_dir = tmp_path / "run"
-    result = _run([*overrides, "collector.total_frames=20", f"hydra.run.dir={run_dir}"], tmp_path)
+    result = run_train([*overrides, "collector.total_frames=20", f"hydra.run.dir={run_dir}"], tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
-    result = _run([f"resume={run_dir}", "collector.total_frames=40"], tmp_path)
+    result = run_train([f"resume={run_dir}", "collector.total_frames=40"], tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "cannot be restored mid-episode; resuming with a new episode" in result.stderr
     assert json.loads((run_dir / "summary.json").read_text())["frames"] == 40

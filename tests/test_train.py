@@ -3,62 +3,19 @@
 import json
 import os
 import subprocess
-import sys
-from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from cbdpi.builders import check_action_spec
 from cbdpi.checkpoint import latest_checkpoint
 from cbdpi.errors import ConfigError
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-TINY = [
-    "critics=2",
-    "compile=false",
-    "replay_buffer.batch_size=16",
-    "collector.total_frames=60",
-    "collector.init_random_frames=20",
-    "schedule.critic_gradient_steps=2",
-    "schedule.actor_gradient_steps=2",
-    "schedule.vae_gradient_steps=2",
-    "loss.num_greedy_samples=8",
-    "loss.num_vae_samples=4",
-    "actor.num_candidates=64",
-    "network.critic_hidden=[16]",
-    "network.actor_hidden=[16]",
-    "network.vae_hidden=[16]",
-    "eval.interval=30",
-    "eval.episodes=1",
-    "logger.log_interval=10",
-    "checkpoint.interval=40",
-]
-
-
-def _compose(overrides):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        return compose("config", overrides=overrides)
-
-
-def _run(args, cwd, timeout=300):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run(
-        [sys.executable, str(ROOT / "train.py"), *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
+from conftest import ROOT, TINY, compose_config, run_train, train_command, train_env
 
 
 def test_bipedal_walker_csv_run_end_to_end(tmp_path):
     run_dir = tmp_path / "run"
-    result = _run(["env=BipedalWalker-v3", *TINY, f"hydra.run.dir={run_dir}"], tmp_path)
+    result = run_train(["env=BipedalWalker-v3", *TINY, f"hydra.run.dir={run_dir}"], tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["frames"] == 60 and summary["updates"] == 41  # updates from frame 20 on
@@ -71,19 +28,12 @@ def test_bipedal_walker_csv_run_end_to_end(tmp_path):
     assert "critics: 2" in (run_dir / "config.yaml").read_text()
 
 
-def test_pendulum_wandb_offline_run(tmp_path):
+def test_pendulum_wandb_offlinerun_train(tmp_path):
     run_dir = tmp_path / "run"
-    env = dict(os.environ, WANDB_SILENT="true")
-    env.pop("WANDB_API_KEY", None)
+    env = train_env()
+    env.pop("WANDB_API_KEY", None)  # offline needs no account
     result = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "train.py"),
-            "env=Pendulum-v1",
-            *TINY,
-            "logger.backend=wandb",
-            f"hydra.run.dir={run_dir}",
-        ],
+        train_command("env=Pendulum-v1", *TINY, "logger.backend=wandb", f"hydra.run.dir={run_dir}"),
         cwd=tmp_path,
         env=env,
         capture_output=True,
@@ -97,7 +47,7 @@ def test_pendulum_wandb_offline_run(tmp_path):
 
 def test_multirun_sweep(tmp_path):
     sweep_dir = tmp_path / "sweep"
-    result = _run(
+    result = run_train(
         ["-m", "env=Pendulum-v1", "critics=1,2", "seed=0,1", *TINY[1:], f"hydra.sweep.dir={sweep_dir}"], tmp_path
     )
     assert result.returncode == 0, result.stderr[-3000:]
@@ -115,11 +65,11 @@ def test_unbounded_action_space_is_a_clear_error():
 
 
 def test_errors_are_one_line_on_the_command_line(tmp_path):
-    result = _run(["critics=0", f"hydra.run.dir={tmp_path}"], tmp_path, timeout=120)
+    result = run_train(["critics=0", f"hydra.run.dir={tmp_path}"], tmp_path, timeout=120)
     assert result.returncode == 2
     assert result.stderr.strip().splitlines()[-1] == "cbdpi: error: critics=0: needs at least 1 critic"
     assert "Traceback" not in result.stderr
-    result = _run(["env=NoSuchGroupOption", f"hydra.run.dir={tmp_path}"], tmp_path, timeout=120)
+    result = run_train(["env=NoSuchGroupOption", f"hydra.run.dir={tmp_path}"], tmp_path, timeout=120)
     assert result.returncode != 0 and "Could not find 'env/NoSuchGroupOption'" in result.stderr
     assert "Traceback" not in result.stderr
 
@@ -130,11 +80,10 @@ def test_sigterm_stops_the_run_with_a_checkpoint(tmp_path):
 
     run_dir = tmp_path / "run"
     args = ["env=Pendulum-v1", *TINY, "collector.total_frames=100000", "eval.interval=0", f"hydra.run.dir={run_dir}"]
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen(
-        [sys.executable, str(ROOT / "train.py"), *args],
+        train_command(*args),
         cwd=tmp_path,
-        env=env,
+        env=train_env(),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -154,7 +103,7 @@ def test_sigterm_stops_the_run_with_a_checkpoint(tmp_path):
 def test_compile_falls_back_to_eager_without_a_cpp_compiler(monkeypatch, capsys):
     from cbdpi.builders import resolve_compile
 
-    cfg = _compose(["env=Pendulum-v1", "compile=true"])
+    cfg = compose_config(["env=Pendulum-v1", "compile=true"])
     assert resolve_compile(cfg) is True  # gcc is on this machine (CI installs none and has it)
     monkeypatch.setenv("PATH", str(tmp := ROOT / "no-such-dir"))
     monkeypatch.delenv("CXX", raising=False)
