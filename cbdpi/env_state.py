@@ -94,12 +94,14 @@ def env_state(env: EnvBase) -> dict | None:
     """What ``restore_env`` needs to put a fresh copy of ``env`` where ``env`` is now, or None
     where the env does not support it (batched envs, simulators without a known random source)."""
     replay = episode_replay(env)
-    if replay is None or replay._source() is None or replay.rng_before_reset is None:
+    source = replay._source() if replay is not None else None
+    if source is None or replay.rng_before_reset is None:
         return None
+    get_rng, _ = source
     return {
         "rng_before_reset": copy.deepcopy(replay.rng_before_reset),
         "actions": [a.clone() for a in replay.actions],
-        "rng_now": replay._source()[0](),
+        "rng_now": get_rng(),
     }
 
 
@@ -121,5 +123,7 @@ def restore_env(env: EnvBase, state: dict) -> TensorDictBase:
 def restore_rng_only(env: EnvBase, state: dict) -> None:
     """For an env between episodes (the evaluation env): only its random state matters."""
     replay = episode_replay(env)
-    if replay is not None and replay._source() is not None:
-        replay._source()[1](state["rng_now"])
+    source = replay._source() if replay is not None else None
+    if source is not None:
+        _, put_rng = source
+        put_rng(state["rng_now"])

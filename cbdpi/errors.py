@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 
 from omegaconf import OmegaConf
@@ -14,6 +15,16 @@ class ConfigError(ValueError):
 def _require(condition: bool, setting: str, message: str, value) -> None:
     if not condition:
         raise ConfigError(f"{setting}={value!r}: {message}")
+
+
+def _require_layer_widths(setting: str, widths) -> None:
+    sizes = list(widths)
+    _require(
+        len(sizes) >= 1 and all(isinstance(h, int) and h >= 1 for h in sizes),
+        setting,
+        "must be a non-empty list of positive layer widths",
+        sizes,
+    )
 
 
 NUMERIC_SETTINGS = (
@@ -80,13 +91,7 @@ def validate_config(cfg: Mapping) -> None:
     for name in ("critic_lr", "actor_lr", "vae_lr"):
         _require(cfg.optim[name] > 0, f"optim.{name}", "must be > 0", cfg.optim[name])
     for name in ("critic_hidden", "actor_hidden", "vae_hidden"):
-        sizes = list(cfg.network[name])
-        _require(
-            len(sizes) >= 1 and all(isinstance(h, int) and h >= 1 for h in sizes),
-            f"network.{name}",
-            "must be a non-empty list of positive layer widths",
-            sizes,
-        )
+        _require_layer_widths(f"network.{name}", cfg.network[name])
     _require(cfg.network.vae_latent >= 1, "network.vae_latent", "must be >= 1", cfg.network.vae_latent)
     # the allowed values are the ones the modules themselves accept
     from cbdpi.actor import ACTOR_KINDS, ON_REJECT
@@ -124,13 +129,7 @@ def validate_config(cfg: Mapping) -> None:
         _require(isinstance(sac.lr, int | float) and sac.lr > 0, "sac.lr", "must be > 0", sac.lr)
         _require(isinstance(sac.tau, int | float) and 0 < sac.tau <= 1, "sac.tau", "must be in (0, 1]", sac.tau)
         _require(0 <= sac.gamma <= 1, "sac.gamma", "must be in [0, 1]", sac.gamma)
-        sizes = list(sac.hidden)
-        _require(
-            len(sizes) >= 1 and all(isinstance(h, int) and h >= 1 for h in sizes),
-            "sac.hidden",
-            "must be a non-empty list of positive layer widths",
-            sizes,
-        )
+        _require_layer_widths("sac.hidden", sac.hidden)
     env, num_envs = cfg.env, cfg.env.num_envs
     _require(num_envs >= 1, "env.num_envs", "must be >= 1", num_envs)
     _require(col.num_collectors >= 1, "collector.num_collectors", "must be >= 1", col.num_collectors)
@@ -165,8 +164,6 @@ RESUME_OVERRIDES = (
 def resume_config(cfg: Mapping, run_dir: str, overrides: list[str]):
     """The configuration of the run in ``run_dir`` (its saved ``config.yaml``), with the command
     line's ``overrides`` applied where they are in ``RESUME_OVERRIDES``; a clear error otherwise."""
-    import os
-
     given = cfg.resume
     if not os.path.isdir(run_dir):
         raise ConfigError(f"resume={given!r}: no such directory")
