@@ -122,7 +122,11 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
         set_rng_state(saved["rng"])  # last: building everything above drew random numbers
     OmegaConf.save(cfg, os.path.join(run_dir, "config.yaml"), resolve=True)
 
+    saved_at_frame = None  # the frame of the newest checkpoint this process wrote
+
     def checkpoint(learning_state=None):
+        nonlocal saved_at_frame
+        saved_at_frame = progress["frames"]
         state = learning_state or {"loss": loss.state_dict(), "updater": updater.state_dict(), "rng": rng_state()}
         progress["seconds"] = seconds_before + time.perf_counter() - start
         return save_checkpoint(
@@ -216,12 +220,14 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
         _close(logger)
         raise NonFiniteLossError(f"{failure}; the last good state is saved in {folder}")
     evaluated = progress["eval_returns"] and progress["eval_returns"][-1][0] == frames
-    if cfg.eval.interval and frames and not evaluated and not interrupted:
+    final_eval = bool(cfg.eval.interval and frames and not evaluated and not interrupted)
+    if final_eval:
         progress["last_eval"] = _evaluate(cfg, eval_env, actor, frames)
         progress["eval_returns"].append([frames, progress["last_eval"]])
         if logger is not None:
             logger.log_scalar("eval/return", progress["last_eval"], step=frames)
-    checkpoint()
+    if final_eval or saved_at_frame != frames:  # not twice for one state (e.g. stopped right after one)
+        checkpoint()
     last_eval, last_return = progress["last_eval"], progress["last_return"]
     summary = {
         "eval_returns": progress["eval_returns"],
