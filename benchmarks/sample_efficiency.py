@@ -25,9 +25,11 @@ sys.path.insert(0, str(ROOT))
 
 from cbdpi import plot  # noqa: E402
 
-# preset -> cells (env, algo, overrides); "actor.kind=vae" is a planned switch (not in the config yet)
+# preset -> cells (env, algo, overrides)
 GRIDS = {
     "pendulum": [("Pendulum-v1", "cbdpi", ()), ("Pendulum-v1", "sac", ())],
+    # Eq. 4's critic learning rate: 1.0 makes the target r + gamma V(s') (README, "Measured")
+    "pendulum-alpha": [("Pendulum-v1", "cbdpi", ("loss.alpha=1.0",))],
     "mountaincar": [("MountainCarContinuous-v0", "cbdpi", ()), ("MountainCarContinuous-v0", "sac", ())],
     "ablations": [
         ("Pendulum-v1", "cbdpi", ("network.dueling=false",)),

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import logging
 import platform
 import resource
 import time
@@ -126,6 +127,7 @@ def main():
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--loop-repeats", type=int, default=2)
     args = parser.parse_args()
+    logging.getLogger("torchrl").setLevel(logging.WARNING)  # stdout is the JSON line only
     tune_malloc()
     nc, n = args.critics, args.batch
     batch = TensorDict(

@@ -80,6 +80,13 @@ def _decode(vae: ConditionalVAE, obs: torch.Tensor, z: torch.Tensor, column_fn=N
     return vae.decode(obs.reshape(nc * n, -1), z.reshape(nc * n, k, -1), column_fn).view(nc, n, k, -1)
 
 
+def _best_candidate_and_min(q_a, q_b, obs, actions) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``_best_candidate`` plus the smallest Q over the candidates (for ``q_spread``)."""
+    q = _q_candidates(q_a, q_b, obs, actions)
+    value, index = q.max(-1)
+    return value, index, q.amin(-1)
+
+
 def _best_vae_candidate(q_a, q_b, vae: ConditionalVAE, obs, z) -> tuple[torch.Tensor, torch.Tensor]:
     return _best_candidate(q_a, q_b, obs, _decode(vae, obs, z))
 
@@ -163,6 +170,9 @@ class CBDPILoss(LossModule):
         self.compiled = compile
         if compile:
             self._best_candidate = torch.compile(_best_candidate, dynamic=False, options=_COMPILE_OPTIONS)
+            self._best_candidate_and_min = torch.compile(
+                _best_candidate_and_min, dynamic=False, options=_COMPILE_OPTIONS
+            )
             column_fn = torch.compile(fused_output_column, dynamic=False, options=_COMPILE_OPTIONS)
 
             def best_vae_candidate(q_a, q_b, vae, obs, z):
@@ -171,6 +181,7 @@ class CBDPILoss(LossModule):
             self._best_vae_candidate = best_vae_candidate
         else:
             self._best_candidate = self._chunked(_best_candidate)
+            self._best_candidate_and_min = self._chunked(_best_candidate_and_min)
             self._best_vae_candidate = self._chunked(_best_vae_candidate)
         self._set_in_keys()
 
@@ -193,23 +204,29 @@ class CBDPILoss(LossModule):
         return self._in_keys
 
     def _chunked(self, best_fn):
-        """Eager version of ``best_fn`` that walks the candidates (last-but-one dim) in chunks."""
+        """Eager version of ``best_fn`` that walks the candidates (last-but-one dim) in chunks.
+
+        ``best_fn`` returns ``(value, index)`` or ``(value, index, min)``; the chunks' results are
+        combined into those of one call on all candidates.
+        """
 
         def run(*args):
             candidates = args[-1]
             nc, n, k, _ = candidates.shape
             hidden = self.critics.q_a.advantage.w_state.shape[-1]
             chunk = max(1, _EAGER_CHUNK_ELEMENTS // (nc * n * hidden))
-            best_value = best_index = None
+            best = None
             for start in range(0, k, chunk):
-                value, index = best_fn(*args[:-1], candidates[:, :, start : start + chunk])
-                if best_value is None:
-                    best_value, best_index = value, index
-                else:
-                    better = value > best_value
-                    best_value = torch.where(better, value, best_value)
-                    best_index = torch.where(better, index + start, best_index)
-            return best_value, best_index
+                out = best_fn(*args[:-1], candidates[:, :, start : start + chunk])
+                if best is None:
+                    best = list(out)
+                    continue
+                better = out[0] > best[0]
+                best[0] = torch.where(better, out[0], best[0])
+                best[1] = torch.where(better, out[1] + start, best[1])
+                if len(out) > 2:
+                    best[2] = torch.minimum(out[2], best[2])
+            return tuple(best)
 
         return run
 
@@ -265,9 +282,20 @@ class CBDPILoss(LossModule):
     @torch.no_grad()
     def greedy_actions(self, obs: torch.Tensor, candidates: torch.Tensor) -> torch.Tensor:
         """``a* = argmax over uniform candidates`` (3.3), ``candidates: [Nc, N, K, A] -> [Nc, N, A]``."""
+        return self.greedy_actions_and_spread(obs, candidates)[0]
+
+    @torch.no_grad()
+    def greedy_actions_and_spread(
+        self, obs: torch.Tensor, candidates: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``greedy_actions`` and ``q_spread: [Nc, N]``, the max minus the min of the greedy step's Q
+        over each state's candidates: how much of the dueling head's range rho (3.2.2) the
+        critics use. Near rho, the sigmoid saturates and rho is too small for the rewards;
+        near 0, the critics cannot tell actions apart yet (README, choice 9)."""
         q_b = self.critics.q_b if self.greedy_q == "min" else None
-        _, index = self._best_candidate(self.critics.q_a, q_b, obs, candidates)
-        return candidates.gather(2, index[..., None, None].expand(*index.shape, 1, candidates.shape[-1])).squeeze(2)
+        best, index, low = self._best_candidate_and_min(self.critics.q_a, q_b, obs, candidates)
+        greedy = candidates.gather(2, index[..., None, None].expand(*index.shape, 1, candidates.shape[-1]))
+        return greedy.squeeze(2), best - low
 
     @torch.no_grad()
     def actor_targets(

@@ -111,7 +111,8 @@ class CBDPIUpdater:
         metrics["q_target_executed"] = targets[..., 0].mean()
 
         # The actor: greedy actions of every critic (3.3), then Eq. 5 fits.
-        greedy = loss.greedy_actions(obs, noise["greedy_candidates"])
+        greedy, q_spread = loss.greedy_actions_and_spread(obs, noise["greedy_candidates"])
+        metrics["q_spread"] = q_spread.mean()
         counter = noise["counter_examples"]
         if self.actor_update == "sequential":
             actor_losses = [self._fit_actor(obs[i], greedy[i], counter[i]) for i in noise["actor_order"].tolist()]

@@ -108,6 +108,26 @@ def test_greedy_actions_pick_best_uniform_candidate():
     torch.testing.assert_close(loss.greedy_actions(obs, candidates), best)
 
 
+def test_q_spread_is_max_minus_min_over_candidates(monkeypatch):
+    # one chunk, then chunks of one candidate (the eager path combines chunk results)
+    loss = make_loss(num_critics=2, obs_dim=3, action_dim=2, greedy_q="min")
+    obs = torch.randn(2, 4, 3)
+    candidates = torch.rand(2, 4, 7, 2) * 2 - 1
+    q = torch.minimum(loss.critics.q_a(obs, candidates), loss.critics.q_b(obs, candidates))
+    greedy, spread = loss.greedy_actions_and_spread(obs, candidates)
+    torch.testing.assert_close(spread, q.max(-1).values - q.min(-1).values)
+    monkeypatch.setattr("cbdpi.loss._EAGER_CHUNK_ELEMENTS", 1)
+    chunked_greedy, chunked_spread = loss.greedy_actions_and_spread(obs, candidates)
+    torch.testing.assert_close(chunked_greedy, greedy)
+    torch.testing.assert_close(chunked_spread, spread)
+    # under Q^A alone the dueling head bounds the spread by rho (3.2.2)
+    loss.greedy_q = "q_a"
+    _, spread = loss.greedy_actions_and_spread(obs, candidates)
+    q = loss.critics.q_a(obs, candidates)
+    torch.testing.assert_close(spread, q.max(-1).values - q.min(-1).values)
+    assert bool((spread > 0).all()) and bool((spread < loss.critics.q_a.rho).all())
+
+
 def test_dueling_bound():
     loss = make_loss(num_critics=4, obs_dim=6, action_dim=3, rho=2.5)
     q_net = loss.critics.q_a

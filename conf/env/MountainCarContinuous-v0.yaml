@@ -7,7 +7,7 @@ env:
   max_episode_steps: null
 critics: 4
 collector:
-  total_frames: 30_000
+  total_frames: 20_000
 replay_buffer:
   batch_size: 256
 loss:
