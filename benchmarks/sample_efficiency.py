@@ -38,6 +38,8 @@ GRIDS = {
     ],
 }
 THRESHOLDS = {"Pendulum-v1": -200.0, "MountainCarContinuous-v0": 90.0}
+# a training episode returning > 0 reached the goal (action costs total at most 99.9 in 999 steps)
+TRAIN_THRESHOLDS = {"MountainCarContinuous-v0": 0.0}
 
 
 def cell_name(algo: str, overrides) -> str:
@@ -93,7 +95,12 @@ def main(argv=None) -> int:
     parser.add_argument("--plot-only", action="store_true", help="run nothing; plot what --out holds")
     parser.add_argument("--png", type=Path, default=ROOT / "docs" / "sample_efficiency.png")
     parser.add_argument("--table", type=Path, default=ROOT / "docs" / "sample_efficiency.md")
-    parser.add_argument("--steps", help="env steps of the table's columns, e.g. 2000,5000,10000,15000")
+    parser.add_argument(
+        "--steps",
+        action="append",
+        default=[],
+        help="env steps of the table's columns, e.g. 2000,5000,15000, or ENV=... for one env (repeatable)",
+    )
     parser.add_argument("overrides", nargs="*", help="extra train.py overrides for every command")
     args = parser.parse_args(argv)
     if not re.fullmatch(r"\d+(,\d+)*", args.seeds):
@@ -115,11 +122,11 @@ def main(argv=None) -> int:
         if args.dry_run:
             return 0
 
-    thresholds = [",".join(f"{env}={value:g}" for env, value in THRESHOLDS.items())]
     plot_args = [str(out), "--out", str(args.png), "--table", str(args.table)]
-    if args.steps:
-        plot_args += ["--steps", args.steps]
-    status = plot.main([*plot_args, *(a for t in thresholds for a in ("--threshold", t))])
+    plot_args += [a for steps in args.steps for a in ("--steps", steps)]
+    plot_args += ["--threshold", ",".join(f"{env}={value:g}" for env, value in THRESHOLDS.items())]
+    plot_args += ["--train-threshold", ",".join(f"{env}={value:g}" for env, value in TRAIN_THRESHOLDS.items())]
+    status = plot.main(plot_args)
     if failed:
         print(f"sample_efficiency: {len(failed)} sweep(s) failed:\n  " + "\n  ".join(failed), file=sys.stderr)
         return 1

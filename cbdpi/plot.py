@@ -1,7 +1,8 @@
 """Learning curves and a results table from train.py run directories.
 
     python -m cbdpi.plot RUN_DIRS... --out docs/curves.png --table docs/results.md \\
-        --threshold Pendulum-v1=-200 --steps 5000,10000,15000
+        --threshold Pendulum-v1=-200 --steps 5000,10000,15000 \\
+        --steps MountainCarContinuous-v0=5000,20000 --train-threshold MountainCarContinuous-v0=0
 
 Each argument is a run directory (``config.yaml`` + ``summary.json``, as train.py writes them) or
 a folder searched recursively for them (a Hydra multirun sweep, ``benchmarks/runs``). A run is
@@ -58,6 +59,12 @@ class Run:
     steps: np.ndarray  # env steps of the deterministic evaluations, increasing
     returns: np.ndarray  # mean deterministic return at those steps
     seconds: float | None  # wall time from summary.json (None: run not finished)
+    # (env step, return) of every training episode, from the CSV log (empty: not logged as CSV)
+    train_episodes: tuple[tuple[float, float], ...] = ()
+
+    def first_train_step_reaching(self, threshold: float) -> int | None:
+        """The env step at which the first training episode with return >= ``threshold`` ended."""
+        return next((int(step) for step, value in self.train_episodes if value >= threshold), None)
 
     def value_at(self, step: float) -> float | None:
         """The return at ``step``, linearly interpolated between evaluations; None outside them."""
@@ -100,17 +107,20 @@ def _find_run_dirs(path: Path) -> list[Path]:
     return sorted(found)
 
 
+def _csv_log(run_dir: Path, cfg, name: str) -> list[tuple[float, float]]:
+    """``(step, value)`` rows of the CSV logger's ``scalars/<name>.csv`` ([] if absent)."""
+    exp_name = OmegaConf.select(cfg, "logger.exp_name", default=None)
+    candidates = [run_dir / exp_name / f"scalars/{name}.csv"] if exp_name else []
+    candidates += sorted(run_dir.glob(f"*/scalars/{name}.csv"))
+    for csv_path in candidates:
+        if csv_path.is_file():
+            with open(csv_path) as f:
+                return [(float(row[0]), float(row[1])) for row in csv.reader(f) if len(row) >= 2]
+    return []
+
+
 def _eval_returns(run_dir: Path, summary: dict, cfg) -> list[tuple[float, float]]:
-    pairs = summary.get("eval_returns") or []
-    if not pairs:  # unfinished run: the CSV logger's copy
-        exp_name = OmegaConf.select(cfg, "logger.exp_name", default=None)
-        candidates = [run_dir / exp_name / "scalars/eval/return.csv"] if exp_name else []
-        candidates += sorted(run_dir.glob("*/scalars/eval/return.csv"))
-        for csv_path in candidates:
-            if csv_path.is_file():
-                with open(csv_path) as f:
-                    pairs = [(float(row[0]), float(row[1])) for row in csv.reader(f) if len(row) >= 2]
-                break
+    pairs = summary.get("eval_returns") or _csv_log(run_dir, cfg, "eval/return")  # CSV: unfinished run
     return [(float(s), float(r)) for s, r in pairs if r is not None and math.isfinite(float(r))]
 
 
@@ -142,6 +152,7 @@ def load_run(run_dir: str | Path) -> Run | None:
         steps=np.asarray(steps, dtype=float),
         returns=np.asarray(returns, dtype=float),
         seconds=summary.get("seconds"),
+        train_episodes=tuple(sorted(_csv_log(run_dir, cfg, "train/episode_return"))),
     )
 
 
@@ -209,16 +220,30 @@ class Row:
     reached: list[int]  # per seed that reached the threshold: its first step doing so
     median_steps: float | None
     seconds: float | None  # mean wall time over the seeds that report one
+    train_threshold: float | None = None
+    train_reached: tuple[int, ...] = ()  # per seed reaching it: the step its first such episode ended
 
 
 def summarize(
-    runs: Sequence[Run], steps: Sequence[int] | None = None, thresholds: dict[str, float] | None = None
+    runs: Sequence[Run],
+    steps: Sequence[int] | dict[str | None, Sequence[int]] | None = None,
+    thresholds: dict[str, float] | None = None,
+    train_thresholds: dict[str, float] | None = None,
 ) -> list[Row]:
-    """The table's numbers, one ``Row`` per (env, label); ``steps`` None: ``default_steps`` per env."""
+    """The table's numbers, one ``Row`` per (env, label).
+
+    ``steps``: the table's step columns, for every env or per env (``{env: steps}``, key None for
+    the others); an env without any gets ``default_steps``. ``thresholds``: evaluation return per
+    env for the steps-to-threshold column; ``train_thresholds``: training-episode return per env
+    for the first-training-episode column (e.g. MountainCarContinuous-v0=0: the goal was reached).
+    """
     thresholds = thresholds or {}
+    train_thresholds = train_thresholds or {}
+    per_env = steps if isinstance(steps, dict) else {None: steps}
     rows = []
     for (env, label), group in group_runs(runs).items():
-        env_steps = list(steps) if steps else default_steps([r for r in runs if r.env == env])
+        chosen = per_env.get(env) or per_env.get(None)
+        env_steps = list(chosen) if chosen else default_steps([r for r in runs if r.env == env])
         at_steps = {}
         for step in env_steps:
             values = [v for v in (r.value_at(step) for r in group) if v is not None]
@@ -228,6 +253,12 @@ def summarize(
         if threshold is not None:
             reached = [s for s in (r.first_step_reaching(threshold) for r in group) if s is not None]
         seconds = [r.seconds for r in group if r.seconds is not None]
+        train_threshold = train_thresholds.get(env)
+        train_reached = ()
+        if train_threshold is not None:
+            train_reached = tuple(
+                s for s in (r.first_train_step_reaching(train_threshold) for r in group) if s is not None
+            )
         rows.append(
             Row(
                 env=env,
@@ -238,6 +269,8 @@ def summarize(
                 reached=reached,
                 median_steps=float(statistics.median(reached)) if reached else None,
                 seconds=float(np.mean(seconds)) if seconds else None,
+                train_threshold=train_threshold,
+                train_reached=train_reached,
             )
         )
     return rows
@@ -248,7 +281,8 @@ def format_table(rows: Sequence[Row]) -> str:
     lines = [
         "Deterministic evaluation return: mean ± std over seeds (ddof=0), linearly interpolated between "
         "evaluations; (k/n): only k of the n seeds reached that step. Steps to threshold: median over the "
-        "seeds that reached it, (reached/seeds).",
+        "seeds that reached it, (reached/seeds). First training episode ≥ X: median env step at which "
+        "the first training episode with that return ended, over the seeds that had one.",
     ]
     for env in sorted({row.env for row in rows}):
         env_rows = [row for row in rows if row.env == env]
@@ -257,6 +291,9 @@ def format_table(rows: Sequence[Row]) -> str:
         header = ["label", "seeds", *[f"return @ {s}" for s in steps]]
         if threshold is not None:
             header.append(f"steps to ≥ {_fmt(threshold)}")
+        train_threshold = env_rows[0].train_threshold
+        if train_threshold is not None:
+            header.append(f"first training episode ≥ {_fmt(train_threshold)}")
         header.append("wall time (s)")
         lines += ["", f"## {env}", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         for row in env_rows:
@@ -271,6 +308,9 @@ def format_table(rows: Sequence[Row]) -> str:
             if threshold is not None:
                 median = "–" if row.median_steps is None else _fmt(row.median_steps)
                 cells.append(f"{median} ({len(row.reached)}/{row.seeds})")
+            if train_threshold is not None:
+                median = "–" if not row.train_reached else _fmt(float(statistics.median(row.train_reached)))
+                cells.append(f"{median} ({len(row.train_reached)}/{row.seeds})")
             cells.append("–" if row.seconds is None else f"{row.seconds:.0f}")
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -279,11 +319,12 @@ def format_table(rows: Sequence[Row]) -> str:
 def write_table(
     runs: Sequence[Run],
     path: str | Path | None = None,
-    steps: Sequence[int] | None = None,
+    steps: Sequence[int] | dict[str | None, Sequence[int]] | None = None,
     thresholds: dict[str, float] | None = None,
+    train_thresholds: dict[str, float] | None = None,
 ) -> str:
     """The markdown table of ``summarize``; written to ``path`` if given. Returns the markdown."""
-    table = format_table(summarize(runs, steps, thresholds))
+    table = format_table(summarize(runs, steps, thresholds, train_thresholds))
     if path is not None:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         Path(path).write_text(table)
@@ -326,7 +367,7 @@ def plot_curves(runs: Sequence[Run], path: str | Path, thresholds: dict[str, flo
     return path
 
 
-def parse_thresholds(values: Iterable[str]) -> dict[str, float]:
+def parse_thresholds(values: Iterable[str], option: str = "--threshold") -> dict[str, float]:
     """``["Pendulum-v1=-200,MountainCarContinuous-v0=90"]`` -> ``{env: threshold}``."""
     thresholds = {}
     for value in values:
@@ -337,15 +378,19 @@ def parse_thresholds(values: Iterable[str]) -> dict[str, float]:
                     raise ValueError
                 thresholds[env] = float(number)
             except ValueError:
-                raise argparse.ArgumentTypeError(f"--threshold {item!r}: expected ENV=NUMBER") from None
+                raise argparse.ArgumentTypeError(f"{option} {item!r}: expected ENV=NUMBER") from None
     return thresholds
 
 
-def _parse_steps(value: str) -> list[int]:
+def _parse_steps(value: str) -> tuple[str | None, list[int]]:
+    """``5000,10000`` (every env) or ``ENV=5000,10000`` -> ``(env or None, steps)``."""
+    env, sep, numbers = value.rpartition("=")
     try:
-        return [int(float(s)) for s in value.split(",") if s]
+        return (env if sep else None), [int(float(s)) for s in numbers.split(",") if s]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--steps {value!r}: expected comma-separated step counts") from None
+        raise argparse.ArgumentTypeError(
+            f"--steps {value!r}: expected comma-separated step counts, optionally after ENV="
+        ) from None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -356,18 +401,32 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--threshold", action="append", default=[], help="ENV=RETURN[,ENV=RETURN...] for the steps-to-threshold column"
     )
-    parser.add_argument("--steps", type=_parse_steps, default=None, help="comma-separated env steps for the table")
+    parser.add_argument(
+        "--train-threshold",
+        action="append",
+        default=[],
+        help="ENV=RETURN[,...]: a column with the first training episode reaching RETURN",
+    )
+    parser.add_argument(
+        "--steps",
+        type=_parse_steps,
+        action="append",
+        default=[],
+        help="env steps of the table's columns, comma-separated; ENV=... for one env (repeatable)",
+    )
     args = parser.parse_args(argv)
     try:
         thresholds = parse_thresholds(args.threshold)
+        train_thresholds = parse_thresholds(args.train_threshold, "--train-threshold")
     except argparse.ArgumentTypeError as err:
         parser.error(str(err))
+    steps = dict(args.steps) or None
     try:
         runs = load_runs(args.runs)
     except NoRunsError as err:
         print(f"cbdpi.plot: error: {err}", file=sys.stderr)
         return 2
-    table = write_table(runs, args.table, args.steps, thresholds)
+    table = write_table(runs, args.table, steps, thresholds, train_thresholds)
     plot_curves(runs, args.out, thresholds)
     print(table, end="")
     print(f"cbdpi.plot: {len(runs)} runs; wrote {args.out}" + (f" and {args.table}" if args.table else ""))

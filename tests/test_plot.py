@@ -155,3 +155,28 @@ def test_benchmark_plot_only(runs_dir, tmp_path):
     assert result.returncode == 0, result.stderr
     assert png.stat().st_size > 0
     assert "steps to ≥ -200" in md.read_text()
+
+
+def test_train_threshold_and_per_env_steps(runs_dir, tmp_path):
+    # two MountainCar runs: seed 0's training episodes reach the goal (return > 0) at 3000, seed 1 never
+    episodes = {0: [(999, -30.0), (1998, -25.0), (3000, 92.5), (3999, 95.0)], 1: [(999, -30.0), (1998, -1.0)]}
+    for seed, rows in episodes.items():
+        run_dir = runs_dir / "MountainCarContinuous-v0" / "sac" / str(seed)
+        _make_run(run_dir, "sac", seed, ["algo=sac"], [0.0] * 4, 50, env="MountainCarContinuous-v0")
+        csv_path = run_dir / "cbdpi_MountainCarContinuous-v0" / "scalars" / "train" / "episode_return.csv"
+        csv_path.parent.mkdir(parents=True)
+        csv_path.write_text("".join(f"{step},{value}\n" for step, value in rows))
+    md = tmp_path / "results.md"
+    args = [str(runs_dir), "--out", str(tmp_path / "c.png"), "--table", str(md)]
+    args += ["--steps", "3000,5000", "--steps", "MountainCarContinuous-v0=2000,4000"]
+    assert plot.main([*args, "--train-threshold", "MountainCarContinuous-v0=0"]) == 0
+    sections = {part.split("\n", 1)[0]: part for part in md.read_text().split("## ")[1:]}
+    mountaincar, pendulum = sections["MountainCarContinuous-v0"], sections["Pendulum-v1"]
+    assert (
+        "| label | seeds | return @ 2000 | return @ 4000 | first training episode ≥ 0 | wall time (s) |" in mountaincar
+    )
+    assert "| sac | 2 | 0.0 ± 0.0 | 0.0 ± 0.0 | 3000 (1/2) | 50 |" in mountaincar
+    assert "return @ 3000 | return @ 5000 | wall time (s) |" in pendulum  # no train threshold for this env
+    assert "first training episode" not in pendulum
+    with pytest.raises(SystemExit):
+        plot.main([*args, "--train-threshold", "MountainCarContinuous-v0"])  # no =NUMBER
