@@ -53,14 +53,24 @@ class EpisodeReplay(Transform):
     """Remembers what an exact resume needs: the env's random state before the current episode's
     reset and the actions taken since. ``env_state(env)`` / ``restore_env(env, state)`` use it.
 
-    Costs one small tensor copy per step; the list is cleared at every reset, so it is never
-    longer than one episode.
+    Costs one small copy per step into a preallocated buffer (grown by doubling), emptied at every
+    reset, so it never holds more than one episode. One buffer rather than one small tensor per
+    step: small long-lived allocations between the actor's large short-lived ones fragment
+    glibc's heap (a 999-step MountainCar episode grew the process by gigabytes).
     """
 
     def __init__(self):
         super().__init__(in_keys=[], out_keys=[])
         self.rng_before_reset = None
-        self.actions: list[torch.Tensor] = []
+        self._buffer: torch.Tensor | None = None  # [capacity, *action shape]
+        self._length = 0
+
+    @property
+    def actions(self) -> list[torch.Tensor]:
+        """The actions taken since the last reset, oldest first (copies)."""
+        if self._buffer is None or self._length == 0:
+            return []
+        return list(self._buffer[: self._length].clone().unbind(0))
 
     def _source(self):
         return _random_source(self.parent.base_env) if self.parent is not None else None
@@ -68,14 +78,23 @@ class EpisodeReplay(Transform):
     def _reset_env_preprocess(self, tensordict):
         source = self._source()
         self.rng_before_reset = source[0]() if source is not None else None
-        self.actions = []
+        self._length = 0
         return tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         return tensordict_reset
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        self.actions.append(tensordict.get("action").detach().clone())
+        action = tensordict.get("action").detach()
+        buffer = self._buffer
+        if buffer is None:
+            buffer = self._buffer = action.new_empty((1024, *action.shape))
+        if self._length == buffer.shape[0]:
+            grown = buffer.new_empty((2 * buffer.shape[0], *buffer.shape[1:]))
+            grown[: self._length] = buffer
+            buffer = self._buffer = grown
+        buffer[self._length].copy_(action)
+        self._length += 1
         return next_tensordict
 
     def transform_observation_spec(self, observation_spec):
