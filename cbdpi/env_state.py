@@ -68,7 +68,7 @@ class EpisodeReplay(Transform):
     @property
     def actions(self) -> list[torch.Tensor]:
         """The actions taken since the last reset, oldest first (copies)."""
-        if self._buffer is None or self._length == 0:
+        if self._length == 0:
             return []
         return list(self._buffer[: self._length].clone().unbind(0))
 
@@ -119,7 +119,7 @@ def env_state(env: EnvBase) -> dict | None:
     get_rng, _ = source
     return {
         "rng_before_reset": copy.deepcopy(replay.rng_before_reset),
-        "actions": [a.clone() for a in replay.actions],
+        "actions": replay.actions,  # already copies
         "rng_now": get_rng(),
     }
 

@@ -9,8 +9,10 @@ from pathlib import Path
 
 import pytest
 import torch
+from tensordict import TensorDict
 
 from cbdpi.checkpoint import latest_checkpoint, rewind_csv_logs, save_checkpoint
+from cbdpi.env_state import EpisodeReplay
 from conftest import compose_config, run_train, train_command, train_env
 from train import train
 
@@ -170,3 +172,20 @@ def test_resume_with_a_memory_mapped_buffer(tmp_path):
     summary = train(longer, str(tmp_path), resume=True)
     assert state["frames"] == 150 and summary["frames"] == 250
     assert summary["updates"] == state["updater"]["num_updates"] + 100
+
+
+def test_episode_replay_keeps_every_action_past_its_first_buffer():
+    # 2500 steps: the 1024-action buffer grows twice; a reset empties it
+    replay = EpisodeReplay()
+    taken = [torch.tensor([float(i), -float(i)]) for i in range(2500)]
+    for action in taken:
+        replay._step(TensorDict({"action": action}, []), TensorDict({}, []))
+    recorded = replay.actions
+    assert len(recorded) == 2500
+    torch.testing.assert_close(torch.stack(recorded), torch.stack(taken))
+    recorded[0].fill_(7.0)  # copies: changing them leaves the record as it was
+    assert replay.actions[0].tolist() == [0.0, -0.0]
+    replay._reset_env_preprocess(TensorDict({}, []))
+    assert replay.actions == []
+    replay._step(TensorDict({"action": torch.tensor([3.0, 4.0])}, []), TensorDict({}, []))
+    assert [a.tolist() for a in replay.actions] == [[3.0, 4.0]]
