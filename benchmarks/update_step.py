@@ -1,15 +1,19 @@
 """Time one full-config Continuous BDPI update (paper 4.2 hyper-parameters, BipedalWalker shapes).
 
 Compares, in one run and on the same batch and random draws:
-  fast    the training path: stacked ensemble, factorised state parts, torch.compile (default)
-  eager   the same code with compile=false
-  loop    a straightforward per-critic loop (cbdpi.reference: unstacked, unfactorised)
+  fast       the training path: stacked ensemble, factorised state parts, torch.compile, at
+             ``--precision`` (default bf16 where the machine has bf16 units)
+  fast_fp32  the same path in fp32 (when --precision is bf16)
+  eager      the fp32 code with compile=false
+  loop       a straightforward fp32 per-critic loop (cbdpi.reference: unstacked, unfactorised)
 and the actor's cost per env step (4096 candidates); then the cost of one env step (update +
-acting + sampling the batch), a hand count of the update's FLOPs against this machine's fp32
-matmul peak (a large ``torch.mm``, measured in the same run), the peak memory, and one update of the
-SAC baseline (the paper's: 2x256, batch 256) for context. Prints one JSON line.
+acting + sampling the batch), the fast path's ms per part of Algorithm 1 (torch.profiler over
+the update's ``record_function`` labels), a hand count of the update's FLOPs against this
+machine's fp32 and bf16 matmul peaks (a large ``torch.mm``, measured in the same run), the peak
+memory, and one update of the SAC baseline (the paper's: 2x256, batch 256) for context. Prints
+one JSON line.
 
-    python benchmarks/update_step.py [--critics 16 --batch 512 --repeats 5]
+    python benchmarks/update_step.py [--critics 16 --batch 512 --repeats 5 --precision bf16]
 """
 
 from __future__ import annotations
@@ -28,15 +32,15 @@ from torchrl.data import Bounded
 
 from cbdpi.actor import DiscriminatorActor, DiscriminatorNetwork
 from cbdpi.box import ActionBox
-from cbdpi.builders import tune_malloc
+from cbdpi.builders import bf16_supported, resolve_precision, tune_malloc
 from cbdpi.critics import CriticEnsemble
 from cbdpi.loss import CBDPILoss
 from cbdpi.reference import reference_update
-from cbdpi.schedule import CBDPIUpdater
+from cbdpi.schedule import PRECISIONS, CBDPIUpdater
 from cbdpi.vae import ConditionalVAE
 
 
-def build(args, compile):
+def build(args, compile, precision="fp32"):
     torch.manual_seed(0)
     box = ActionBox(-torch.ones(args.action_dim), torch.ones(args.action_dim))
     loss = CBDPILoss(
@@ -46,7 +50,7 @@ def build(args, compile):
         box,
         compile=compile,
     )
-    return loss, CBDPIUpdater(loss, batch_size=args.batch, compile=compile)
+    return loss, CBDPIUpdater(loss, batch_size=args.batch, compile=compile, precision=precision)
 
 
 def update_flops(nc, n, obs, act, hidden, latent=8, greedy=200, vae_samples=50, steps=10) -> dict:
@@ -80,8 +84,8 @@ def update_flops(nc, n, obs, act, hidden, latent=8, greedy=200, vae_samples=50, 
     return flops
 
 
-def matmul_peak_gflops(size=2048, repeats=5) -> float:
-    a, b = torch.randn(size, size), torch.randn(size, size)
+def matmul_peak_gflops(size=2048, repeats=5, dtype=torch.float32) -> float:
+    a, b = torch.randn(size, size, dtype=dtype), torch.randn(size, size, dtype=dtype)
     torch.mm(a, b)
     ms = timed(lambda: torch.mm(a, b), repeats)
     return 2 * size**3 / (ms / 1000) / 1e9
@@ -108,6 +112,20 @@ def sac_update_ms(repeats) -> float:
     return timed(lambda: updater.update(updater.sample(buffer)), repeats)
 
 
+PARTS = ("noise", "vae_fit", "critic_targets", "critic_fits", "greedy", "actor_fits")
+
+
+def part_ms(updater, batch, repeats) -> dict:
+    """ms per update of each labelled part of ``CBDPIUpdater.update`` (``record_function``)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(repeats):
+            updater.update(batch)
+    totals = {e.key: e.cpu_time_total for e in prof.key_averages() if e.key.startswith("cbdpi.")}
+    return {part: round(totals.get(f"cbdpi.{part}", 0.0) / 1000 / repeats, 1) for part in PARTS}
+
+
 def timed(fn, repeats):
     times = []
     for _ in range(repeats):
@@ -126,7 +144,9 @@ def main():
     parser.add_argument("--hidden", type=int, default=256)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--loop-repeats", type=int, default=2)
+    parser.add_argument("--precision", choices=PRECISIONS, default=None, help="default: bf16 where supported")
     args = parser.parse_args()
+    precision = resolve_precision(args.precision or ("bf16" if bf16_supported(torch.device("cpu")) else "fp32"))
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # stdout is the JSON line only
     tune_malloc()
     nc, n = args.critics, args.batch
@@ -148,15 +168,22 @@ def main():
         "threads": torch.get_num_threads(),
         "torch": torch.__version__,
         "cpu": platform.processor() or platform.machine(),
+        "precision": precision,
     }
 
-    loss, updater = build(args, compile=True)
+    loss, updater = build(args, compile=True, precision=precision)
     start = time.perf_counter()
     updater.update(batch)
     updater.update(batch)  # both Q^A slots
     result["compile_s"] = round(time.perf_counter() - start, 1)
     result["fast_ms"] = round(timed(lambda: updater.update(batch), args.repeats), 1)
     result["peak_rss_mb_fast"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+    result["fast_part_ms"] = part_ms(updater, batch, args.repeats)
+    if precision != "fp32":
+        _, fp32_updater = build(args, compile=True)
+        fp32_updater.update(batch)
+        fp32_updater.update(batch)
+        result["fast_fp32_ms"] = round(timed(lambda: fp32_updater.update(batch), args.repeats), 1)
 
     eager_loss, eager_updater = build(args, compile=False)
     eager_updater.update(batch)
@@ -187,8 +214,10 @@ def main():
     result["update_gflop"] = round(flops["total"] / 1e9, 2)
     result["gflop_by_part"] = {k: round(v / 1e9, 2) for k, v in flops.items() if k != "total"}
     result["matmul_peak_gflops"] = round(matmul_peak_gflops(), 1)
+    result["matmul_peak_bf16_gflops"] = round(matmul_peak_gflops(dtype=torch.bfloat16), 1)
     result["fast_gflops"] = round(flops["total"] / (result["fast_ms"] / 1000) / 1e9, 1)
     result["fraction_of_peak"] = round(result["fast_gflops"] / result["matmul_peak_gflops"], 3)
+    result["fraction_of_bf16_peak"] = round(result["fast_gflops"] / result["matmul_peak_bf16_gflops"], 3)
     result["ms_at_peak"] = round(flops["total"] / (result["matmul_peak_gflops"] * 1e9) * 1000, 1)
     result["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
     result["sac_update_ms"] = round(sac_update_ms(args.repeats * 4), 1)

@@ -26,10 +26,21 @@ class ActionBox(nn.Module):
     def dim(self) -> int:
         return self.low.numel()
 
-    def sample(self, *shape: int, generator: torch.Generator | None = None) -> torch.Tensor:
-        """Uniform actions of shape ``[*shape, dim]``."""
-        u = torch.rand(*shape, self.dim, generator=generator, device=self.low.device)
-        return self.low + (self.high - self.low) * u
+    def sample(
+        self, *shape: int, generator: torch.Generator | None = None, candidate_major: bool = False
+    ) -> torch.Tensor:
+        """Uniform actions of shape ``[*shape, dim]``.
+
+        ``candidate_major``: stored as ``[*shape[:-1], dim, shape[-1]]`` and returned as a
+        transposed view, the layout the compiled candidate evaluations read contiguously
+        (``stacked.candidate_outputs``); same shape and distribution either way.
+        """
+        if not candidate_major:
+            u = torch.rand(*shape, self.dim, generator=generator, device=self.low.device)
+            return self.low + (self.high - self.low) * u
+        *lead, k = shape
+        u = torch.rand(*lead, self.dim, k, generator=generator, device=self.low.device)
+        return (self.low[:, None] + (self.high - self.low)[:, None] * u).transpose(-1, -2)
 
     def clip(self, action: torch.Tensor) -> torch.Tensor:
         return torch.maximum(torch.minimum(action, self.high), self.low)

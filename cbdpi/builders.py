@@ -167,6 +167,29 @@ def resolve_compile(cfg) -> bool:
     return bool(cfg.compile)
 
 
+def bf16_supported(device: torch.device) -> bool:
+    """Whether ``device`` has bf16 arithmetic units: AVX512-BF16 or AMX on a CPU, compute
+    capability 8.0+ on a GPU. Elsewhere bf16 is emulated, slower than fp32."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported(including_emulation=False)
+    cpu = torch.cpu
+    checks = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
+    return any(getattr(cpu, name, lambda: False)() for name in checks)
+
+
+def resolve_precision(name: str, device: torch.device | str = "cpu") -> str:
+    """``precision``, falling back to fp32 (with one warning line) where bf16 has no hardware."""
+    device = torch.device(device)
+    if name == "bf16" and not bf16_supported(device):
+        print(
+            f"cbdpi: warning: precision=bf16 needs bf16 units (AVX512-BF16/AMX, or a GPU of compute "
+            f"capability 8.0+) and this {device.type} has none; running in fp32",
+            file=sys.stderr,
+        )
+        return "fp32"
+    return name
+
+
 def make_agent(cfg, env: EnvBase, device: torch.device | str = "cpu") -> tuple[DiscriminatorActor, CBDPILoss]:
     """The acting policy and the loss module (critics, shared VAE), sized from the env's specs.
 
@@ -234,6 +257,7 @@ def make_updater(cfg, loss):
         vae_lr=optim.vae_lr,
         actor_update=upd.actor_update,
         compile=loss.compiled,
+        precision=resolve_precision(cfg.precision, next(loss.parameters()).device),
     )
 
 

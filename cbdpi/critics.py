@@ -59,6 +59,15 @@ class StackedQNetwork(nn.Module):
         """``obs: [Nc, B, obs_dim]``, ``actions: [Nc, B, K, action_dim]`` -> ``[Nc, B, K]``."""
         return self.from_features(*self.state_features(obs), actions)
 
+    def candidates(self, obs: torch.Tensor, actions_t: torch.Tensor) -> torch.Tensor:
+        """``forward`` on candidate-major actions ``[Nc, B, action_dim, K]`` -> ``[Nc, B, K]``, in
+        the element-wise form ``torch.compile`` fuses (``stacked.candidate_outputs``)."""
+        features, value = self.state_features(obs)
+        out = self.advantage.candidates(features, actions_t)[:, :, 0]
+        if not self.dueling:
+            return out
+        return value.unsqueeze(-1) - self.rho * torch.sigmoid(out)
+
 
 class CriticEnsemble(nn.Module):
     """Q^A and Q^B of ``Nc`` critics: two ``StackedQNetwork`` slots and the role bit."""

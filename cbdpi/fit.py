@@ -7,18 +7,23 @@ Algorithm 1 fits every network "for several gradient steps" on a batch whose tar
 before the first step: 10 critic steps, 10 actor steps for each of the 16 critics in turn, and
 the VAE's steps, every env step. On a CPU each ``loss.backward(); optimizer.step()`` costs
 ~0.5-1 ms of framework overhead whatever the batch, so the actor's 160 small sequential steps
-dominated the update. Here one step (forward, ``torch.func.grad``, Adam's update) is one function that
-``torch.compile`` turns into a few fused kernels, with no autograd graph at run time
-(actor fit of the paper config: 4.4 ms per 10 steps vs 10.3 ms with torch.optim.Adam, measured).
+dominated the update. Here one step (forward, ``torch.func.grad``, Adam's update) is one function
+that ``torch.compile`` turns into a few fused kernels, with no autograd graph at run time, that
+writes the new parameters and moments in place.
 
 ``torch.optim.Adam`` cannot be traced into the same graph as the gradient, so Adam's update is
 written out below (Kingma & Ba, 2014, with torch.optim.Adam's defaults and bias correction);
-``tests/test_reference.py`` checks it against ``torch.optim.Adam`` step for step. Without
-``compile`` the same code runs eagerly.
+``tests/test_reference.py`` checks it against ``torch.optim.Adam`` step for step. Both fits save
+and load ``torch.optim.Adam``'s state format, so a run can resume with ``compile`` changed.
+
+``autocast``: a dtype (``torch.bfloat16``) to compute the loss and its gradient in under
+``torch.autocast`` (matmuls in that dtype, accumulating in fp32); parameters, gradients as Adam
+sees them, and the moments stay fp32 (``precision`` in the README).
 """
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 
 import torch
@@ -26,18 +31,27 @@ from torch import nn
 from torch.func import functional_call, grad_and_value
 
 
+def _autocast(device: torch.device, dtype: torch.dtype | None):
+    if dtype is None:
+        return contextlib.nullcontext()
+    return torch.autocast(device.type, dtype=dtype)
+
+
 class OptimizerFit:
     """``steps`` iterations of ``loss_fn(module, *data).backward(); Adam.step()``."""
 
-    def __init__(self, module: nn.Module, loss_fn: Callable, lr: float):
+    def __init__(self, module: nn.Module, loss_fn: Callable, lr: float, autocast: torch.dtype | None = None):
         self.module = module
         self.loss_fn = loss_fn
+        self.autocast = autocast
         self.optim = torch.optim.Adam(module.parameters(), lr=lr, fused=True)
 
     def __call__(self, *data, steps: int) -> torch.Tensor:
         loss = torch.full((), float("nan"))
+        device = next(self.module.parameters()).device
         for _ in range(steps):
-            loss = self.loss_fn(self.module, *data)
+            with _autocast(device, self.autocast):
+                loss = self.loss_fn(self.module, *data).float()
             self.optim.zero_grad(set_to_none=True)
             loss.backward()
             self.optim.step()
@@ -47,12 +61,14 @@ class OptimizerFit:
         return self.optim.state_dict()
 
     def load_state_dict(self, state: dict) -> None:
-        self.optim.load_state_dict(state)
+        self.optim.load_state_dict(_as_adam_state(state, self.optim))
 
 
-def make_fit(module: nn.Module, loss_fn: Callable, lr: float, compile: bool):
+def make_fit(module: nn.Module, loss_fn: Callable, lr: float, compile: bool, autocast: torch.dtype | None = None):
     """The compiled ``AdamFit`` or the eager ``OptimizerFit`` (same maths, tested equal)."""
-    return AdamFit(module, loss_fn, lr, compile=True) if compile else OptimizerFit(module, loss_fn, lr)
+    if compile:
+        return AdamFit(module, loss_fn, lr, compile=True, autocast=autocast)
+    return OptimizerFit(module, loss_fn, lr, autocast=autocast)
 
 
 class AdamFit:
@@ -71,6 +87,7 @@ class AdamFit:
         betas: tuple[float, float] = (0.9, 0.999),
         eps: float = 1e-8,
         compile: bool = False,
+        autocast: torch.dtype | None = None,
     ):
         self.module = module
         self.names = [name for name, _ in module.named_parameters()]
@@ -79,14 +96,19 @@ class AdamFit:
         self.exp_avg = [torch.zeros_like(p) for p in self.params]
         self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
         self.step_count = torch.zeros((), dtype=torch.float64)
+        # torch.optim.Adam's hyper-parameter record, for state_dict() in its format
+        self._param_groups = torch.optim.Adam(self.params, lr=lr, betas=betas, eps=eps).state_dict()["param_groups"]
         wrapper = _LossOf(module, loss_fn)
+        device = self.params[0].device
 
         def loss_of(params, *data):
-            return functional_call(wrapper, {f"net.{n}": p for n, p in zip(self.names, params)}, data)
+            with _autocast(device, autocast):
+                loss = functional_call(wrapper, {f"net.{n}": p for n, p in zip(self.names, params)}, data)
+            return loss.float()
 
         self._grad_and_loss = grad_and_value(loss_of)
-        # One step per compiled call: compiling the unrolled ``steps`` loop took ~25 s per graph
-        # and ran no faster (measured); a single step compiles in ~3 s.
+        # One step per compiled call: compiling the unrolled ``steps`` loop took ~25-30 s per
+        # graph and ran no faster (measured); a single step compiles in ~3 s.
         self._step = torch.compile(self._adam_step, dynamic=False) if compile else self._adam_step
 
     def _adam_step(self, params, exp_avg, exp_avg_sq, step_count, *data):
@@ -95,35 +117,56 @@ class AdamFit:
         grads, loss = self._grad_and_loss(params, *data)
         bias1 = 1 - beta1**step_count
         bias2 = 1 - beta2**step_count
-        new_params, new_avg, new_avg_sq = [], [], []
-        for p, m, v, g in zip(params, exp_avg, exp_avg_sq, grads):
-            m = beta1 * m + (1 - beta1) * g
-            v = beta2 * v + (1 - beta2) * g * g
-            new_params.append(p - (self.lr / bias1) * m / ((v / bias2).sqrt() + self.eps))
-            new_avg.append(m)
-            new_avg_sq.append(v)
-        return new_params, new_avg, new_avg_sq, step_count, loss
+        for p, m, v, g in zip(params, exp_avg, exp_avg_sq, grads, strict=True):
+            m.copy_(beta1 * m + (1 - beta1) * g)
+            v.copy_(beta2 * v + (1 - beta2) * g * g)
+            p.copy_(p - (self.lr / bias1) * m / ((v / bias2).sqrt() + self.eps))
+        return step_count, loss
 
     @torch.no_grad()
     def __call__(self, *data, steps: int) -> torch.Tensor:
         loss = torch.full((), float("nan"))
+        params = [p.detach() for p in self.params]  # aliases: the step writes the parameters
         for _ in range(steps):
-            params, exp_avg, exp_avg_sq, self.step_count, loss = self._step(
-                [p.detach() for p in self.params], self.exp_avg, self.exp_avg_sq, self.step_count, *data
-            )
-            for dst, src in zip(self.params + self.exp_avg + self.exp_avg_sq, params + exp_avg + exp_avg_sq):
-                dst.copy_(src)
+            self.step_count, loss = self._step(params, self.exp_avg, self.exp_avg_sq, self.step_count, *data)
         return loss
 
     def state_dict(self) -> dict:
-        return {"exp_avg": self.exp_avg, "exp_avg_sq": self.exp_avg_sq, "step": self.step_count}
+        """``torch.optim.Adam``'s format: a compiled run's state loads into an eager one."""
+        step = self.step_count.to(torch.float32)
+        state = {
+            i: {"step": step.clone(), "exp_avg": m.clone(), "exp_avg_sq": v.clone()}
+            for i, (m, v) in enumerate(zip(self.exp_avg, self.exp_avg_sq, strict=True))
+        }
+        return {"state": state, "param_groups": [dict(group) for group in self._param_groups]}
 
     def load_state_dict(self, state: dict) -> None:
-        for buf, value in zip(self.exp_avg, state["exp_avg"]):
-            buf.copy_(value)
-        for buf, value in zip(self.exp_avg_sq, state["exp_avg_sq"]):
-            buf.copy_(value)
-        self.step_count = state["step"].clone()
+        state = _as_adam_state(state, None)
+        if state["state"]:
+            entries = [state["state"][i] for i in range(len(self.params))]
+        else:  # a fit that never stepped
+            entries = [
+                {"step": torch.zeros(()), "exp_avg": torch.zeros_like(m), "exp_avg_sq": torch.zeros_like(m)}
+                for m in self.exp_avg
+            ]
+        for buf, sq, entry in zip(self.exp_avg, self.exp_avg_sq, entries, strict=True):
+            buf.copy_(entry["exp_avg"])
+            sq.copy_(entry["exp_avg_sq"])
+        self.step_count = torch.as_tensor(entries[0]["step"], dtype=torch.float64).clone().reshape(())
+
+
+def _as_adam_state(state: dict, optim: torch.optim.Optimizer | None) -> dict:
+    """``state`` in ``torch.optim.Adam``'s format. Checkpoints written before both fits shared that
+    format hold ``AdamFit``'s own (``exp_avg``, ``exp_avg_sq``, ``step``): converted here."""
+    if "param_groups" in state:
+        return state
+    step = torch.as_tensor(state["step"], dtype=torch.float32)
+    entries = {
+        i: {"step": step.clone(), "exp_avg": m, "exp_avg_sq": v}
+        for i, (m, v) in enumerate(zip(state["exp_avg"], state["exp_avg_sq"], strict=True))
+    }
+    groups = optim.state_dict()["param_groups"] if optim is not None else [{"params": list(entries)}]
+    return {"state": entries if float(step) > 0 else {}, "param_groups": groups}
 
 
 class _LossOf(nn.Module):

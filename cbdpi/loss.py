@@ -25,7 +25,6 @@ from torchrl.objectives import LossModule
 from cbdpi.actor import DiscriminatorNetwork
 from cbdpi.box import ActionBox
 from cbdpi.critics import CriticEnsemble, StackedQNetwork
-from cbdpi.stacked import fused_output_column
 from cbdpi.vae import ConditionalVAE
 
 GREEDY_Q = ("min", "q_a")
@@ -74,10 +73,10 @@ def vae_elbo_loss(vae: ConditionalVAE, obs, action, eps) -> torch.Tensor:
     return vae.loss(obs, action, eps)[0]
 
 
-def _decode(vae: ConditionalVAE, obs: torch.Tensor, z: torch.Tensor, column_fn=None) -> torch.Tensor:
+def _decode(vae: ConditionalVAE, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
     """Decoder actions for ``z: [Nc, N, K, latent]`` at ``obs: [Nc, N, O]`` -> ``[Nc, N, K, A]``."""
     nc, n, k, _ = z.shape
-    return vae.decode(obs.reshape(nc * n, -1), z.reshape(nc * n, k, -1), column_fn).view(nc, n, k, -1)
+    return vae.decode(obs.reshape(nc * n, -1), z.reshape(nc * n, k, -1)).view(nc, n, k, -1)
 
 
 def _best_candidate_and_min(q_a, q_b, obs, actions) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -89,6 +88,30 @@ def _best_candidate_and_min(q_a, q_b, obs, actions) -> tuple[torch.Tensor, torch
 
 def _best_vae_candidate(q_a, q_b, vae: ConditionalVAE, obs, z) -> tuple[torch.Tensor, torch.Tensor]:
     return _best_candidate(q_a, q_b, obs, _decode(vae, obs, z))
+
+
+# The compiled forms of the three candidate evaluations above: same results, computed
+# candidate-major (``StackedQNetwork.candidates``, ``ConditionalVAE.decode_candidates``), the form
+# inductor turns into one loop per evaluation vectorised across candidates.
+def _fused_q_candidates(q_a, q_b, obs, actions_t) -> torch.Tensor:
+    q = q_a.candidates(obs, actions_t)
+    return q if q_b is None else torch.minimum(q, q_b.candidates(obs, actions_t))
+
+
+def _fused_best_candidate_and_min(q_a, q_b, obs, actions):
+    q = _fused_q_candidates(q_a, q_b, obs, actions.transpose(-1, -2))
+    value, index = q.max(-1)
+    return value, index, q.amin(-1)
+
+
+def _fused_decode(vae: ConditionalVAE, obs, z):
+    nc, n, k, latent = z.shape
+    z_t = z.reshape(nc * n, k, latent).transpose(-1, -2)
+    return vae.decode_candidates(obs.reshape(nc * n, -1), z_t).view(nc, n, -1, k)
+
+
+def _fused_best_of(q_a, q_b, obs, actions_t):
+    return _fused_q_candidates(q_a, q_b, obs, actions_t).max(-1)
 
 
 class CBDPILoss(LossModule):
@@ -168,19 +191,21 @@ class CBDPILoss(LossModule):
         self.stabilize = stabilize
         self.clip_actor_targets = clip_actor_targets
         self.compiled = compile
-        if compile:
-            self._best_candidate = torch.compile(_best_candidate, dynamic=False, options=_COMPILE_OPTIONS)
+        single_layer = [critics.q_a.advantage, vae.decoder]
+        self.fused = compile and all(net.single_hidden_layer for net in single_layer)
+        if self.fused:
             self._best_candidate_and_min = torch.compile(
-                _best_candidate_and_min, dynamic=False, options=_COMPILE_OPTIONS
+                _fused_best_candidate_and_min, dynamic=False, options=_COMPILE_OPTIONS
             )
-            column_fn = torch.compile(fused_output_column, dynamic=False, options=_COMPILE_OPTIONS)
+            # two graphs: in one, inductor inlines the decoder into the Q loop and recomputes it
+            decode = torch.compile(_fused_decode, dynamic=False, options=_COMPILE_OPTIONS)
+            best_of = torch.compile(_fused_best_of, dynamic=False, options=_COMPILE_OPTIONS)
 
             def best_vae_candidate(q_a, q_b, vae, obs, z):
-                return self._best_candidate(q_a, q_b, obs, _decode(vae, obs, z, column_fn))
+                return best_of(q_a, q_b, obs, decode(vae, obs, z))
 
             self._best_vae_candidate = best_vae_candidate
-        else:
-            self._best_candidate = self._chunked(_best_candidate)
+        else:  # eager, or deeper networks: chunks of the matmul form
             self._best_candidate_and_min = self._chunked(_best_candidate_and_min)
             self._best_vae_candidate = self._chunked(_best_vae_candidate)
         self._set_in_keys()
@@ -338,9 +363,9 @@ class CBDPILoss(LossModule):
         nc, n, t = num_critics, batch_size, training_iterations
         return {
             "vae_eps": torch.randn(n, self.vae.latent_dim, device=self.action_box.low.device),
-            "vae_z": self.vae.sample_latent(t, nc, n, self.num_vae_samples),
+            "vae_z": self.vae.sample_latent(t, nc, n, self.num_vae_samples, candidate_major=True),
             "stabilize_actions": self.action_box.sample(t, nc, n),
-            "greedy_candidates": self.action_box.sample(nc, n, self.num_greedy_samples),
+            "greedy_candidates": self.action_box.sample(nc, n, self.num_greedy_samples, candidate_major=True),
             "counter_examples": self.action_box.sample(nc, n),
             "actor_order": torch.randperm(nc),
         }

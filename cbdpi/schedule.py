@@ -23,12 +23,14 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from torch.profiler import record_function
 
 from cbdpi.fit import make_fit
 from cbdpi.loss import CBDPILoss, actor_mse, critic_mse, vae_elbo_loss
 from cbdpi.vae import ConditionalVAE
 
 ACTOR_UPDATES = ("sequential", "batched")
+PRECISIONS = ("fp32", "bf16")
 
 
 class NonFiniteLossError(RuntimeError):
@@ -57,6 +59,7 @@ class CBDPIUpdater:
         vae_lr: float = 1e-4,
         actor_update: str = "sequential",
         compile: bool = False,
+        precision: str = "fp32",
     ):
         if actor_update not in ACTOR_UPDATES:
             raise ValueError(f"schedule.actor_update must be one of {ACTOR_UPDATES}, got {actor_update!r}")
@@ -67,7 +70,14 @@ class CBDPIUpdater:
         self.actor_gradient_steps = actor_gradient_steps
         self.vae_gradient_steps = vae_gradient_steps
         self.actor_update = actor_update
-        self.critic_fits = [make_fit(slot, critic_mse, critic_lr, compile) for slot in loss.critics.slots]
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+        self.precision = precision
+        # bf16 where it measurably speeds the update up: the critic fits' matmuls (1.6-1.8x on the
+        # paper's shapes); the actor's and the VAE's small fits ran slower under autocast (its
+        # casts cost more than their matmuls gain), so they stay fp32 (docs/performance.md).
+        low = torch.bfloat16 if precision == "bf16" else None
+        self.critic_fits = [make_fit(slot, critic_mse, critic_lr, compile, low) for slot in loss.critics.slots]
         # the ablation of 4.3 (actor.kind=vae): the actor is a conditional VAE fit on (s, A*) by Eq. 3
         self.vae_actor = isinstance(loss.actor_network, ConditionalVAE)
         actor_loss_fn = vae_elbo_loss if self.vae_actor else actor_mse
@@ -87,40 +97,50 @@ class CBDPIUpdater:
         obs = data["obs"]
         nc, n = obs.shape[:2]
         if noise is None:
-            noise = loss.draw_noise(nc, n, self.training_iterations)
+            with record_function("cbdpi.noise"):
+                noise = loss.draw_noise(nc, n, self.training_iterations)
         metrics = {}
 
         # The shared VAE, trained by critic 0 only (3.1, "if i = 0").
-        metrics["loss_vae"] = self.vae_fit(obs[0], data["action"][0], noise["vae_eps"], steps=self.vae_gradient_steps)
+        with record_function("cbdpi.vae_fit"):
+            metrics["loss_vae"] = self.vae_fit(
+                obs[0], data["action"][0], noise["vae_eps"], steps=self.vae_gradient_steps
+            )
 
         # All critics at once: N_t iterations of swap, Eq. 4 (+ 3.2.1), gradient steps.
         for t in range(self.training_iterations):
             loss.critics.swap()
-            actions, targets = loss.critic_targets(
-                obs,
-                data["action"],
-                data["reward"],
-                data["next_obs"],
-                data["terminated"],
-                noise["vae_z"][t],
-                noise["stabilize_actions"][t],
-            )
+            with record_function("cbdpi.critic_targets"):
+                actions, targets = loss.critic_targets(
+                    obs,
+                    data["action"],
+                    data["reward"],
+                    data["next_obs"],
+                    data["terminated"],
+                    noise["vae_z"][t],
+                    noise["stabilize_actions"][t],
+                )
             critic_fit = self.critic_fits[int(loss.critics.a_slot)]
-            critic_loss = critic_fit(obs, actions, targets, steps=self.critic_gradient_steps)
+            with record_function("cbdpi.critic_fits"):
+                critic_loss = critic_fit(obs, actions, targets, steps=self.critic_gradient_steps)
         metrics["loss_critic"] = critic_loss / nc
         metrics["q_target_executed"] = targets[..., 0].mean()
 
         # The actor: greedy actions of every critic (3.3), then Eq. 5 fits.
-        greedy, q_spread = loss.greedy_actions_and_spread(obs, noise["greedy_candidates"])
+        with record_function("cbdpi.greedy"):
+            greedy, q_spread = loss.greedy_actions_and_spread(obs, noise["greedy_candidates"])
         metrics["q_spread"] = q_spread.mean()
         counter = noise["counter_examples"]
-        if self.actor_update == "sequential":
-            actor_losses = [self._fit_actor(obs[i], greedy[i], counter[i]) for i in noise["actor_order"].tolist()]
-            metrics["loss_actor"] = torch.stack(actor_losses).mean()
-        else:
-            metrics["loss_actor"] = self._fit_actor(
-                obs.reshape(nc * n, -1), greedy.reshape(nc * n, -1), counter.reshape(nc * n, -1)
-            )
+        with record_function("cbdpi.actor_fits"):
+            if self.actor_update == "sequential":
+                order = noise["actor_order"].tolist()
+                metrics["loss_actor"] = torch.stack(
+                    [self._fit_actor(obs[i], greedy[i], counter[i]) for i in order]
+                ).mean()
+            else:
+                metrics["loss_actor"] = self._fit_actor(
+                    obs.reshape(nc * n, -1), greedy.reshape(nc * n, -1), counter.reshape(nc * n, -1)
+                )
 
         out = TensorDict(metrics)
         self._check_finite(out)

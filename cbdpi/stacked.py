@@ -48,9 +48,15 @@ class StackedMLP(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases)):
-            x = torch.baddbmm(b, x, w)
             if i < last:
-                x = torch.relu(x)
+                x = torch.relu(torch.baddbmm(b, x, w))
+                continue
+            # The output layer in fp32 even under bf16 autocast: a Q-value or probability rounded
+            # to bf16's 8 bits would carry a rounding error as large as the TD residual it is fit
+            # on (|Q| ~ rho, residuals ~ rho / 50), while the hidden layers' rounding averages out
+            # over the output's sum.
+            with torch.autocast(x.device.type, enabled=False):
+                x = torch.baddbmm(b, x.float(), w)
         return x
 
 
@@ -92,24 +98,31 @@ class StackedStateInputMLP(nn.Module):
 
     def from_features(self, features: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         e, b, k, d = x.shape
-        if torch.compiler.is_compiling() and self.single_hidden_layer and self.out_dim == 1:
+        if self.single_hidden_layer and self.out_dim == 1 and _fuse_elementwise(x):
             w, bias = self.output_layer
             return fused_output_column(features, x, self.w_input, w[..., 0]).unsqueeze(-1) + bias.view(e, 1, 1, 1)
         pre = torch.bmm(x.reshape(e, b * k, d), self.w_input).view(e, b, k, -1)
         hidden = torch.relu(pre + features.unsqueeze(2))
         return self.rest(hidden.reshape(e, b * k, -1)).view(e, b, k, -1)
 
-    def from_features_by_column(self, features: torch.Tensor, x: torch.Tensor, column_fn) -> torch.Tensor:
-        """``from_features`` for a one-hidden-layer network, one output column per call of
-        ``column_fn`` (a compiled ``fused_output_column``). Inductor fuses one column well; several
-        outputs in one graph make it materialise the hidden activations (5x slower, measured on
-        the VAE decoder's 4 outputs)."""
-        w, bias = self.output_layer
-        columns = [column_fn(features, x, self.w_input, w[..., o].contiguous()) for o in range(self.out_dim)]
-        return torch.stack(columns, dim=-1) + bias.unsqueeze(1)
-
     def forward(self, state: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         return self.from_features(self.state_features(state), x)
+
+    def candidates(self, features: torch.Tensor, x_t: torch.Tensor) -> torch.Tensor:
+        """``from_features`` for many second inputs per state, candidate-major
+        (``x_t: [E, B, D, K] -> [E, B, out_dim, K]``), in the form ``torch.compile`` fuses
+        (``candidate_outputs``); one hidden layer only."""
+        if not self.single_hidden_layer:
+            raise ValueError("candidate-major evaluation needs a one-hidden-layer network")
+        w, bias = self.output_layer
+        return candidate_outputs(features, x_t, self.w_input, w, bias)
+
+
+def _fuse_elementwise(x: torch.Tensor) -> bool:
+    # Under torch.compile in fp32, the element-wise form of a one-output network (below) beats
+    # the matmuls in the training fits as well (critic fit ~1.5x, measured); under bf16 autocast
+    # the matmuls win, since they then run on the bf16 units.
+    return torch.compiler.is_compiling() and not torch.is_autocast_enabled(x.device.type)
 
 
 def fused_output_column(
@@ -119,11 +132,35 @@ def fused_output_column(
 
     ``features: [E, B, H]``, ``x: [E, B, K, D]``, ``w_input: [E, D, H]``, ``w_out: [E, H]`` ->
     ``[E, B, K]``. Written element-wise so that, under ``torch.compile``, the first layer, ReLU
-    and the output dot product become one fused loop and the ``[E, B, K, H]`` activations are
-    never materialised (greedy step: ~10x faster than the matmul form, which eager needs).
+    and the output dot product become one fused loop whose ``[E, B, K, H]`` activations are never
+    materialised (the training fits' few actions per state; ``candidate_outputs`` is the form for
+    many candidates).
     """
     e = x.shape[0]
     pre = features.unsqueeze(2)
     for j in range(x.shape[-1]):
         pre = pre + x[..., j, None] * w_input[:, j].view(e, 1, 1, -1)
     return (torch.relu(pre) * w_out.view(e, 1, 1, -1)).sum(-1)
+
+
+def candidate_outputs(
+    features: torch.Tensor, x_t: torch.Tensor, w_input: torch.Tensor, w_out: torch.Tensor, b_out: torch.Tensor
+) -> torch.Tensor:
+    """Every output of a one-hidden-layer ``StackedStateInputMLP`` for ``K`` second inputs per
+    state, candidate-major: ``features: [E, B, H]`` (the state half, first bias included),
+    ``x_t: [E, B, D, K]``, ``w_input: [E, D, H]``, ``w_out: [E, H, O]``, ``b_out: [E, 1, O]`` ->
+    ``[E, B, O, K]``.
+
+    Written element-wise with the candidates last so that, under ``torch.compile``, the first
+    layer, the ReLU and the output dot products become one loop vectorised across candidates: the
+    ``[E, B, K, H]`` activations are never materialised and the sum over hidden units is a plain
+    vector accumulation, not a horizontal reduction per candidate (docs/performance.md has the
+    measurements, and why a bf16 matmul form is slower here).
+    """
+    e = x_t.shape[0]
+    pre = features.unsqueeze(-1)
+    for j in range(x_t.shape[2]):
+        pre = pre + x_t[:, :, j, None, :] * w_input[:, j].view(e, 1, -1, 1)
+    hidden = torch.relu(pre)
+    outputs = [(hidden * w_out[:, :, o].view(e, 1, -1, 1)).sum(2) for o in range(w_out.shape[-1])]
+    return torch.stack(outputs, dim=2) + b_out.view(e, 1, -1, 1)

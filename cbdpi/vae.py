@@ -60,22 +60,36 @@ class ConditionalVAE(nn.Module):
         mu, log_var = out.chunk(2, dim=-1)
         return mu, log_var.clamp(LOG_VAR_MIN, LOG_VAR_MAX)
 
-    def decode(self, obs: torch.Tensor, z: torch.Tensor, column_fn=None) -> torch.Tensor:
+    def decode(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """``obs: [B, obs_dim], z: [B, K, latent] -> actions [B, K, action_dim]``.
 
         The state half of the decoder's first layer is computed once per state, not per sample.
-        ``column_fn``: a compiled ``fused_output_column`` to decode column by column (fast path).
         """
         features = self.decoder.state_features(obs.unsqueeze(0))
-        if column_fn is not None and self.decoder.single_hidden_layer:
-            action = self.decoder.from_features_by_column(features, z.unsqueeze(0), column_fn)[0]
-        else:
-            action = self.decoder.from_features(features, z.unsqueeze(0))[0]
+        action = self.decoder.from_features(features, z.unsqueeze(0))[0]
         return self.action_box.clip(action) if self.clip_actions else action
 
-    def sample_latent(self, *shape: int, generator: torch.Generator | None = None) -> torch.Tensor:
-        """Prediction-mode noise ``z ~ N(0, 1)`` of shape ``[*shape, latent]`` (paper 3.1.1)."""
-        z = torch.randn(*shape, self.latent_dim, generator=generator, device=self.action_box.low.device)
+    def decode_candidates(self, obs: torch.Tensor, z_t: torch.Tensor) -> torch.Tensor:
+        """``decode`` candidate-major: ``obs: [B, obs_dim], z_t: [B, latent, K] -> [B, action_dim, K]``,
+        in the element-wise form ``torch.compile`` fuses (one hidden layer only)."""
+        features = self.decoder.state_features(obs.unsqueeze(0))
+        action = self.decoder.candidates(features, z_t.unsqueeze(0))[0]
+        if not self.clip_actions:
+            return action
+        box = self.action_box
+        return torch.maximum(torch.minimum(action, box.high[:, None]), box.low[:, None])
+
+    def sample_latent(
+        self, *shape: int, generator: torch.Generator | None = None, candidate_major: bool = False
+    ) -> torch.Tensor:
+        """Prediction-mode noise ``z ~ N(0, 1)`` of shape ``[*shape, latent]`` (paper 3.1.1);
+        ``candidate_major`` as in ``ActionBox.sample``."""
+        device = self.action_box.low.device
+        if candidate_major:
+            *lead, k = shape
+            z = torch.randn(*lead, self.latent_dim, k, generator=generator, device=device).transpose(-1, -2)
+        else:
+            z = torch.randn(*shape, self.latent_dim, generator=generator, device=device)
         if self.latent_clip is not None:
             z = z.clamp(-self.latent_clip, self.latent_clip)
         return z

@@ -8,6 +8,7 @@ defaults:
 critics: 16            # Nc, number of critics (4.2: 16)
 seed: 0
 compile: true          # torch.compile the candidate evaluations and the training losses
+precision: fp32        # fp32 | bf16: the critic fits' matmuls in bf16 (fp32 weights, moments, targets)
 threads: null          # torch intra-op threads (null: torch's default, one per core)
 device: auto           # auto (cuda if there is a GPU) | cpu | cuda | cuda:N
 resume: null           # a run directory: continue that run from its last checkpoint

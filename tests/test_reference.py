@@ -14,18 +14,18 @@ from conftest import make_loss
 NC, N, OBS, ACT = 3, 8, 4, 2
 
 
-def _batch():
+def _batch(nc=NC, n=N):
     return TensorDict(
         {
-            "observation": torch.randn(NC, N, OBS),
-            "action": torch.rand(NC, N, ACT) * 2 - 1,
+            "observation": torch.randn(nc, n, OBS),
+            "action": torch.rand(nc, n, ACT) * 2 - 1,
             "next": {
-                "observation": torch.randn(NC, N, OBS),
-                "reward": torch.randn(NC, N, 1),
-                "terminated": torch.rand(NC, N, 1) < 0.3,
+                "observation": torch.randn(nc, n, OBS),
+                "reward": torch.randn(nc, n, 1),
+                "terminated": torch.rand(nc, n, 1) < 0.3,
             },
         },
-        [NC, N],
+        [nc, n],
     )
 
 
@@ -95,3 +95,41 @@ def test_two_updates_swap_roles_back_and_train_the_other_slot():
     updater.update(batch)
     assert int(loss.critics.a_slot) == 0
     assert not torch.equal(loss.critics.slots[0].value.weights[0], initial.critics.slots[0].value.weights[0])
+
+
+def test_bf16_update_takes_the_fp32_step():
+    """precision=bf16 computes the critic fits' hidden layers in bf16 (fp32 weights, moments,
+    targets and output layer). The Eq. 4 targets are computed before any fit, in fp32: identical.
+    Each critic's 10-step update must move Q where the fp32 one does: bf16 rounds each matmul
+    input by at most 2^-9 relative, so the gradients, hence Adam's steps, differ by about a
+    percent (0.5-4% measured over seeds and sizes); 8% fails on anything broken, e.g. targets or
+    Q-values rounded to bf16 (whose error is then the size of the TD residuals being fit)."""
+    nc, n, hidden = 3, 64, 64
+    fp32 = make_loss(num_critics=nc, obs_dim=OBS, action_dim=ACT, hidden=(hidden,), compile=True)
+    low, initial = copy.deepcopy(fp32), copy.deepcopy(fp32)
+    batch = _batch(nc, n)
+    noise = fp32.draw_noise(nc, n)
+    lr = 1e-3
+    fast = CBDPIUpdater(fp32, batch_size=n, compile=True, critic_lr=lr, actor_lr=lr, vae_lr=lr)
+    bf16 = CBDPIUpdater(low, batch_size=n, compile=True, critic_lr=lr, actor_lr=lr, vae_lr=lr, precision="bf16")
+    m_fp32, m_bf16 = fast.update(batch, noise), bf16.update(batch, noise)
+    assert torch.equal(m_fp32["q_target_executed"], m_bf16["q_target_executed"])
+    torch.testing.assert_close(m_bf16["loss_critic"], m_fp32["loss_critic"], rtol=0.02, atol=1e-6)
+    slot = int(fp32.critics.a_slot)
+    actions = torch.rand(nc, n, 16, ACT) * 2 - 1  # fresh actions at the batch's states
+    with torch.no_grad():
+        q_before, q_fp32, q_bf16 = (
+            loss.critics.slots[slot](batch["observation"], actions) for loss in (initial, fp32, low)
+        )
+    error = ((q_bf16 - q_fp32).pow(2).sum((1, 2)) / (q_fp32 - q_before).pow(2).sum((1, 2))).sqrt()
+    assert (error < 0.08).all(), f"bf16 moved Q away from the fp32 step by {error.tolist()} (per critic)"
+    assert (error > 0).all()  # the bf16 path really ran
+
+
+def test_bf16_falls_back_to_fp32_where_the_machine_has_no_bf16_units(monkeypatch, capsys):
+    from cbdpi import builders
+
+    monkeypatch.setattr(builders, "bf16_supported", lambda device: False)
+    assert builders.resolve_precision("bf16", "cpu") == "fp32"
+    assert "precision=bf16 needs bf16 units" in capsys.readouterr().err
+    assert builders.resolve_precision("fp32", "cpu") == "fp32"
