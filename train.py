@@ -50,6 +50,11 @@ OmegaConf.register_new_resolver(
 )
 
 
+# The evaluation env's seed, re-applied before every evaluation (cbdpi/evaluation.py): a run's
+# evaluations all play the same start states, different from its training episodes'.
+EVAL_SEED_OFFSET = 10_000
+
+
 class StopRequest:
     """Ctrl-C (SIGINT) or SIGTERM (``kill``, a cluster's time limit) asks the run to stop: it
     finishes the env step and update under way, saves a checkpoint, then exits, so a checkpoint
@@ -92,7 +97,7 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
     device = resolve_device(cfg.device)
 
     env = make_env(cfg.env, cfg.seed)
-    eval_env = make_env(cfg.env, cfg.seed + 10_000, num_envs=1)
+    eval_env = make_env(cfg.env, cfg.seed + EVAL_SEED_OFFSET, num_envs=1)
     actor, loss = make_agent(cfg, env, device)
     updater = make_updater(cfg, loss)
     replay_buffer = make_replay_buffer(cfg, run_dir, env)
@@ -179,7 +184,7 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
                     )
                     progress["last_log"] = frames
                 if cfg.eval.interval and frames % cfg.eval.interval < data.numel():
-                    progress["last_eval"] = _evaluate(cfg, eval_env, actor, frames)
+                    progress["last_eval"] = _evaluate(cfg, eval_env, actor)
                     metrics["eval/return"] = progress["last_eval"]
                     progress["eval_returns"].append([frames, progress["last_eval"]])
                 if logger is not None:
@@ -222,7 +227,7 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
     evaluated = progress["eval_returns"] and progress["eval_returns"][-1][0] == frames
     final_eval = bool(cfg.eval.interval and frames and not evaluated and not interrupted)
     if final_eval:
-        progress["last_eval"] = _evaluate(cfg, eval_env, actor, frames)
+        progress["last_eval"] = _evaluate(cfg, eval_env, actor)
         progress["eval_returns"].append([frames, progress["last_eval"]])
         if logger is not None:
             logger.log_scalar("eval/return", progress["last_eval"], step=frames)
@@ -251,11 +256,8 @@ def _close(logger) -> None:
         logger.experiment.finish()
 
 
-def _evaluate(cfg, eval_env, actor, frames: int) -> float:
-    # Evaluation draws its own random numbers: how often a run evaluates never changes training.
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(cfg.seed + 10_000 + frames)
-        return evaluate(eval_env, actor, cfg.eval.episodes)
+def _evaluate(cfg, eval_env, actor) -> float:
+    return evaluate(eval_env, actor, cfg.eval.episodes, seed=cfg.seed + EVAL_SEED_OFFSET)
 
 
 def _restore_envs(collector, env, eval_env, saved: dict) -> None:

@@ -28,6 +28,8 @@ from cbdpi import plot  # noqa: E402
 # preset -> cells (env, algo, overrides)
 GRIDS = {
     "pendulum": [("Pendulum-v1", "cbdpi", ()), ("Pendulum-v1", "sac", ())],
+    # the same CBDPI config with the critic fits in bf16 (precision), against "pendulum"'s fp32
+    "pendulum-bf16": [("Pendulum-v1", "cbdpi", ("precision=bf16",))],
     # Eq. 4's critic learning rate: 1.0 makes the target r + gamma V(s') (README, "Measured")
     "pendulum-alpha": [("Pendulum-v1", "cbdpi", ("loss.alpha=1.0",))],
     "mountaincar": [("MountainCarContinuous-v0", "cbdpi", ()), ("MountainCarContinuous-v0", "sac", ())],
@@ -36,8 +38,27 @@ GRIDS = {
         ("Pendulum-v1", "cbdpi", ("loss.stabilize=false",)),
         ("Pendulum-v1", "cbdpi", ("actor.kind=vae",)),
     ],
+    # the paper's comparison (4.2): CBDPI with every default (16 critics...) against the paper's SAC
+    "bipedal": [
+        ("BipedalWalker-v3", "cbdpi", ("critics=16",)),
+        ("BipedalWalker-v3", "sac", ()),
+    ],
 }
 THRESHOLDS = {"Pendulum-v1": -200.0, "MountainCarContinuous-v0": 90.0}
+# smoothed training return: "stops being very bad" (-100: no longer falling at once), 0, "walks" (100)
+TRAIN_CROSSINGS = {"BipedalWalker-v3": (-100.0, 0.0, 100.0)}
+# Published BipedalWalker-v3 numbers, not measured here: rl-baselines3-zoo's benchmark table and
+# its trained agents' evaluation logs (deterministic evaluation returns).
+PUBLISHED = """
+Published numbers for BipedalWalker-v3 (not measured here; rl-baselines3-zoo, deterministic evaluation):
+
+| source | algorithm | return | at env steps |
+|---|---|---|---|
+| rl-baselines3-zoo benchmark | SAC | 297.7 ± 33.1 | 500k |
+| rl-baselines3-zoo benchmark | TQC | 329.8 | 500k |
+| rl-baselines3-zoo trained agent | TQC | first evaluation ≥ 300 | ~60k |
+| rl-baselines3-zoo trained agent | SAC | first evaluation ≥ 290 | ~430k |
+"""
 # a training episode returning > 0 reached the goal (action costs total at most 99.9 in 999 steps)
 TRAIN_THRESHOLDS = {"MountainCarContinuous-v0": 0.0}
 
@@ -126,7 +147,12 @@ def main(argv=None) -> int:
     plot_args += [a for steps in args.steps for a in ("--steps", steps)]
     plot_args += ["--threshold", ",".join(f"{env}={value:g}" for env, value in THRESHOLDS.items())]
     plot_args += ["--train-threshold", ",".join(f"{env}={value:g}" for env, value in TRAIN_THRESHOLDS.items())]
+    crossings = [f"{env}={value:g}" for env, values in TRAIN_CROSSINGS.items() for value in values]
+    plot_args += ["--train-crossing", ",".join(crossings)]
     status = plot.main(plot_args)
+    if status == 0 and "## BipedalWalker-v3" in args.table.read_text():
+        with open(args.table, "a") as f:
+            f.write(PUBLISHED)
     if failed:
         print(f"sample_efficiency: {len(failed)} sweep(s) failed:\n  " + "\n  ".join(failed), file=sys.stderr)
         return 1

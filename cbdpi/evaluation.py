@@ -1,4 +1,12 @@
-"""Deterministic evaluation episodes: the actor's most probable candidate (paper 3.3.2)."""
+"""Deterministic evaluation episodes: the actor's most probable candidate (paper 3.3.2).
+
+Every evaluation of a run plays the same start states with the same random draws: the eval env
+and torch's generator (the discriminator's 4096 candidates) are re-seeded with one fixed seed
+before it, inside ``torch.random.fork_rng`` so training's random stream is untouched. A policy
+that did not change between two evaluations gets exactly the same return, so a curve of
+evaluation returns measures the policy, not the luck of its start states; how often a run
+evaluates never changes its training.
+"""
 
 from __future__ import annotations
 
@@ -8,14 +16,27 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 
 @torch.no_grad()
-def evaluate(env: EnvBase, policy, episodes: int, max_steps: int = 100_000) -> float:
+def evaluate(env: EnvBase, policy, episodes: int, seed: int | None = None, max_steps: int = 100_000) -> float:
     """Mean undiscounted return of ``episodes`` deterministic episodes (each at most ``max_steps``).
+
+    ``seed``: re-seed ``env`` and torch with it first (the fixed evaluation protocol above);
+    None plays on from wherever the env's generator is.
 
     A step loop that keeps only the running return, not ``env.rollout``: a rollout keeps every
     step's tensordict until the episode ends, and those small long-lived allocations between the
     actor's large short-lived ones fragment glibc's heap (a 5-episode MountainCar evaluation,
     999 steps each, grew the process to 11 GB).
     """
+    if seed is None:
+        return _episodes(env, policy, episodes, max_steps)
+    cuda = list(range(torch.cuda.device_count())) if torch.cuda.is_initialized() else []
+    with torch.random.fork_rng(devices=cuda):
+        torch.manual_seed(seed)
+        env.set_seed(seed)
+        return _episodes(env, policy, episodes, max_steps)
+
+
+def _episodes(env: EnvBase, policy, episodes: int, max_steps: int) -> float:
     returns = []
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(episodes):

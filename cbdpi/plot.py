@@ -9,7 +9,9 @@ a folder searched recursively for them (a Hydra multirun sweep, ``benchmarks/run
 labelled by its ``algo`` plus the command-line overrides that change the experiment (not the
 seed, Hydra, logging, threads, compile, checkpoint or run-length settings), so the seeds of one
 setting group together: ``cbdpi``, ``cbdpi network.dueling=false``, ``sac``. Curves and table
-give the deterministic evaluation return, mean and std (over seeds, ddof=0), per env and label.
+give the deterministic evaluation return, mean and std (over seeds, ddof=0), per env and label,
+and the training episodes' return smoothed over a trailing window of episodes (``--train-window``,
+x = the env step at which each episode ended), the paper's Figure 1 quantity.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ IGNORED_OVERRIDES = (
     "checkpoint.",
 )
 DEFAULT_FRACTIONS = (0.25, 0.5, 0.75, 1.0)
+DEFAULT_TRAIN_WINDOW = 10  # episodes
 
 
 class NoRunsError(FileNotFoundError):
@@ -65,6 +68,28 @@ class Run:
     def first_train_step_reaching(self, threshold: float) -> int | None:
         """The env step at which the first training episode with return >= ``threshold`` ended."""
         return next((int(step) for step, value in self.train_episodes if value >= threshold), None)
+
+    def smoothed_train(self, window: int = DEFAULT_TRAIN_WINDOW) -> tuple[np.ndarray, np.ndarray]:
+        """(env steps, returns): the mean of each run of ``window`` consecutive training episodes,
+        at the step the last of them ended; full windows only, so one lucky early episode cannot
+        make the curve cross a threshold."""
+        if len(self.train_episodes) < window:
+            return np.empty(0), np.empty(0)
+        steps, values = np.asarray(self.train_episodes, dtype=float).T
+        means = np.convolve(values, np.ones(window) / window, mode="valid")
+        return steps[window - 1 :], means
+
+    def smoothed_train_at(self, step: float, window: int = DEFAULT_TRAIN_WINDOW) -> float | None:
+        """The smoothed training return at ``step`` (the last full window ended by then)."""
+        steps, values = self.smoothed_train(window)
+        index = np.searchsorted(steps, step, side="right") - 1
+        return float(values[index]) if index >= 0 else None
+
+    def first_smoothed_train_step(self, threshold: float, window: int = DEFAULT_TRAIN_WINDOW) -> int | None:
+        """The first env step at which the smoothed training return is >= ``threshold``."""
+        steps, values = self.smoothed_train(window)
+        hits = np.nonzero(values >= threshold)[0]
+        return int(steps[hits[0]]) if len(hits) else None
 
     def value_at(self, step: float) -> float | None:
         """The return at ``step``, linearly interpolated between evaluations; None outside them."""
@@ -222,6 +247,10 @@ class Row:
     seconds: float | None  # mean wall time over the seeds that report one
     train_threshold: float | None = None
     train_reached: tuple[int, ...] = ()  # per seed reaching it: the step its first such episode ended
+    # smoothed training return: step -> (mean, std, seeds measured) and, per crossing threshold,
+    # the steps at which the seeds that crossed it first did
+    train_at_steps: dict[int, tuple[float, float, int] | None] | None = None
+    crossings: dict[float, tuple[int, ...]] | None = None
 
 
 def summarize(
@@ -229,6 +258,8 @@ def summarize(
     steps: Sequence[int] | dict[str | None, Sequence[int]] | None = None,
     thresholds: dict[str, float] | None = None,
     train_thresholds: dict[str, float] | None = None,
+    train_crossings: dict[str, Sequence[float]] | None = None,
+    train_window: int = DEFAULT_TRAIN_WINDOW,
 ) -> list[Row]:
     """The table's numbers, one ``Row`` per (env, label).
 
@@ -236,9 +267,13 @@ def summarize(
     the others); an env without any gets ``default_steps``. ``thresholds``: evaluation return per
     env for the steps-to-threshold column; ``train_thresholds``: training-episode return per env
     for the first-training-episode column (e.g. MountainCarContinuous-v0=0: the goal was reached).
+    ``train_crossings``: per env, smoothed-training-return thresholds (``train_window`` episodes)
+    whose first crossing step is reported; those envs also get the smoothed training return at the
+    step columns.
     """
     thresholds = thresholds or {}
     train_thresholds = train_thresholds or {}
+    train_crossings = train_crossings or {}
     per_env = steps if isinstance(steps, dict) else {None: steps}
     rows = []
     for (env, label), group in group_runs(runs).items():
@@ -259,6 +294,18 @@ def summarize(
             train_reached = tuple(
                 s for s in (r.first_train_step_reaching(train_threshold) for r in group) if s is not None
             )
+        train_at_steps = crossings = None
+        if env in train_crossings:
+            train_at_steps = {}
+            for step in env_steps:
+                values = [v for v in (r.smoothed_train_at(step, train_window) for r in group) if v is not None]
+                train_at_steps[step] = (float(np.mean(values)), float(np.std(values)), len(values)) if values else None
+            crossings = {
+                value: tuple(
+                    s for s in (r.first_smoothed_train_step(value, train_window) for r in group) if s is not None
+                )
+                for value in train_crossings[env]
+            }
         rows.append(
             Row(
                 env=env,
@@ -271,24 +318,45 @@ def summarize(
                 seconds=float(np.mean(seconds)) if seconds else None,
                 train_threshold=train_threshold,
                 train_reached=train_reached,
+                train_at_steps=train_at_steps,
+                crossings=crossings,
             )
         )
     return rows
 
 
-def format_table(rows: Sequence[Row]) -> str:
+def _mean_cell(cell: tuple[float, float, int] | None, seeds: int) -> str:
+    if cell is None:
+        return "–"
+    mean, std, n = cell
+    return f"{mean:.1f} ± {std:.1f}" + (f" ({n}/{seeds})" if n < seeds else "")
+
+
+def _median_cell(steps: Sequence[int], seeds: int) -> str:
+    median = "–" if not steps else _fmt(float(statistics.median(steps)))
+    return f"{median} ({len(steps)}/{seeds})"
+
+
+def format_table(rows: Sequence[Row], train_window: int = DEFAULT_TRAIN_WINDOW) -> str:
     """Markdown: one section and table per env."""
     lines = [
         "Deterministic evaluation return: mean ± std over seeds (ddof=0), linearly interpolated between "
         "evaluations; (k/n): only k of the n seeds reached that step. Steps to threshold: median over the "
         "seeds that reached it, (reached/seeds). First training episode ≥ X: median env step at which "
-        "the first training episode with that return ended, over the seeds that had one.",
+        "the first training episode with that return ended, over the seeds that had one. Training return "
+        f"(where shown): the mean of {train_window} consecutive training episodes, at the step the last "
+        "of them ended; 'train ≥ X': median first step at which it is ≥ X, (crossed/seeds).",
     ]
     for env in sorted({row.env for row in rows}):
         env_rows = [row for row in rows if row.env == env]
         steps = sorted({s for row in env_rows for s in row.at_steps})
         threshold = env_rows[0].threshold
-        header = ["label", "seeds", *[f"return @ {s}" for s in steps]]
+        header = ["label", "seeds", *[f"eval @ {s}" for s in steps]]
+        crossing_values = sorted({v for row in env_rows for v in (row.crossings or {})})
+        with_train = any(row.train_at_steps is not None for row in env_rows)
+        if with_train:
+            header += [f"train @ {s}" for s in steps]
+            header += [f"train ≥ {_fmt(v)}" for v in crossing_values]
         if threshold is not None:
             header.append(f"steps to ≥ {_fmt(threshold)}")
         train_threshold = env_rows[0].train_threshold
@@ -298,19 +366,15 @@ def format_table(rows: Sequence[Row]) -> str:
         lines += ["", f"## {env}", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         for row in env_rows:
             cells = [row.label, str(row.seeds)]
-            for step in steps:
-                cell = row.at_steps.get(step)
-                if cell is None:
-                    cells.append("–")
-                else:
-                    mean, std, n = cell
-                    cells.append(f"{mean:.1f} ± {std:.1f}" + (f" ({n}/{row.seeds})" if n < row.seeds else ""))
+            cells += [_mean_cell(row.at_steps.get(step), row.seeds) for step in steps]
+            if with_train:
+                train_at = row.train_at_steps or {}
+                cells += [_mean_cell(train_at.get(step), row.seeds) for step in steps]
+                cells += [_median_cell((row.crossings or {}).get(v, ()), row.seeds) for v in crossing_values]
             if threshold is not None:
-                median = "–" if row.median_steps is None else _fmt(row.median_steps)
-                cells.append(f"{median} ({len(row.reached)}/{row.seeds})")
+                cells.append(_median_cell(row.reached, row.seeds))
             if train_threshold is not None:
-                median = "–" if not row.train_reached else _fmt(float(statistics.median(row.train_reached)))
-                cells.append(f"{median} ({len(row.train_reached)}/{row.seeds})")
+                cells.append(_median_cell(row.train_reached, row.seeds))
             cells.append("–" if row.seconds is None else f"{row.seconds:.0f}")
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -322,45 +386,80 @@ def write_table(
     steps: Sequence[int] | dict[str | None, Sequence[int]] | None = None,
     thresholds: dict[str, float] | None = None,
     train_thresholds: dict[str, float] | None = None,
+    train_crossings: dict[str, Sequence[float]] | None = None,
+    train_window: int = DEFAULT_TRAIN_WINDOW,
 ) -> str:
     """The markdown table of ``summarize``; written to ``path`` if given. Returns the markdown."""
-    table = format_table(summarize(runs, steps, thresholds, train_thresholds))
+    rows = summarize(runs, steps, thresholds, train_thresholds, train_crossings, train_window)
+    table = format_table(rows, train_window)
     if path is not None:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         Path(path).write_text(table)
     return table
 
 
-def plot_curves(runs: Sequence[Run], path: str | Path, thresholds: dict[str, float] | None = None) -> Path:
-    """One subplot per env, one line per label: mean deterministic return vs env steps, ± std band."""
+def _band(ax, steps, mean, std, label):
+    (line,) = ax.plot(steps, mean, label=label, marker="o" if len(steps) < 2 else None)
+    ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2, linewidth=0)
+
+
+def mean_train_curve(runs: Sequence[Run], window: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Steps, mean and std over runs of the smoothed training return (step-wise: each run's last
+    full window at each step), on the union of their episode-end steps they all cover."""
+    curves = [r.smoothed_train(window) for r in runs]
+    if any(len(steps) == 0 for steps, _ in curves):
+        return None
+    lo, hi = max(steps[0] for steps, _ in curves), min(steps[-1] for steps, _ in curves)
+    grid = np.unique(np.concatenate([steps for steps, _ in curves]))
+    grid = grid[(grid >= lo) & (grid <= hi)]
+    values = np.stack([v[np.searchsorted(s, grid, side="right") - 1] for s, v in curves])
+    return grid, values.mean(0), values.std(0)
+
+
+def plot_curves(
+    runs: Sequence[Run],
+    path: str | Path,
+    thresholds: dict[str, float] | None = None,
+    train_window: int = DEFAULT_TRAIN_WINDOW,
+) -> Path:
+    """One column per env, one line per label (mean ± std band over seeds): the deterministic
+    evaluation return on top and, where training episodes were logged, the smoothed training
+    return below."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     thresholds = thresholds or {}
     groups = group_runs(runs)
     envs = sorted({env for env, _ in groups})
-    fig = Figure(figsize=(6 * len(envs), 4.5))
+    with_train = any(run.train_episodes for run in runs)
+    rows = 2 if with_train else 1
+    fig = Figure(figsize=(6 * len(envs), 4.5 * rows))
     FigureCanvasAgg(fig)
-    axes = fig.subplots(1, len(envs), squeeze=False)[0]
-    for ax, env in zip(axes, envs):
+    axes = fig.subplots(rows, len(envs), squeeze=False)
+    for column, env in enumerate(envs):
+        eval_ax = axes[0][column]
         for (group_env, label), group in groups.items():
             if group_env != env:
                 continue
-            steps, mean, std = mean_curve(group)
-            (line,) = ax.plot(
-                steps,
-                mean,
-                label=textwrap.fill(f"{label} (n={len(group)})", 60),
-                marker="o" if len(steps) < 2 else None,
-            )
-            ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2, linewidth=0)
+            name = textwrap.fill(f"{label} (n={len(group)})", 60)
+            _band(eval_ax, *mean_curve(group), name)
+            if with_train:
+                curve = mean_train_curve(group, train_window)
+                if curve is not None:
+                    _band(axes[1][column], *curve, name)
         if env in thresholds:
-            ax.axhline(thresholds[env], color="grey", linestyle="--", linewidth=1)
-        ax.set_title(env)
-        ax.set_xlabel("env steps")
-        ax.set_ylabel("deterministic eval return")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.15))
+            eval_ax.axhline(thresholds[env], color="grey", linestyle="--", linewidth=1)
+        eval_ax.set_title(env)
+        eval_ax.set_ylabel("deterministic eval return")
+        panels = [eval_ax]
+        if with_train:
+            axes[1][column].set_ylabel(f"training return ({train_window}-episode mean)")
+            panels.append(axes[1][column])
+        for ax in panels:
+            ax.set_xlabel("env steps")
+            ax.grid(alpha=0.3)
+        legend_ax = next(ax for ax in reversed(panels) if ax.get_legend_handles_labels()[0] or ax is eval_ax)
+        legend_ax.legend(fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.15))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120, bbox_inches="tight")
@@ -380,6 +479,16 @@ def parse_thresholds(values: Iterable[str], option: str = "--threshold") -> dict
             except ValueError:
                 raise argparse.ArgumentTypeError(f"{option} {item!r}: expected ENV=NUMBER") from None
     return thresholds
+
+
+def parse_crossings(values: Iterable[str]) -> dict[str, list[float]]:
+    """``["Env=-100,Env=0", "Env=100"]`` -> ``{"Env": [-100.0, 0.0, 100.0]}``."""
+    crossings: dict[str, list[float]] = {}
+    for value in values:
+        for item in filter(None, value.split(",")):
+            for env, number in parse_thresholds([item], "--train-crossing").items():
+                crossings.setdefault(env, []).append(number)
+    return crossings
 
 
 def _parse_steps(value: str) -> tuple[str | None, list[int]]:
@@ -408,6 +517,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="ENV=RETURN[,...]: a column with the first training episode reaching RETURN",
     )
     parser.add_argument(
+        "--train-crossing",
+        action="append",
+        default=[],
+        help="ENV=RETURN[,ENV=RETURN...]: columns with the first step the smoothed training return is >= RETURN "
+        "(repeatable, several per env)",
+    )
+    parser.add_argument(
+        "--train-window", type=int, default=DEFAULT_TRAIN_WINDOW, help="episodes per smoothed training return"
+    )
+    parser.add_argument(
         "--steps",
         type=_parse_steps,
         action="append",
@@ -418,16 +537,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         thresholds = parse_thresholds(args.threshold)
         train_thresholds = parse_thresholds(args.train_threshold, "--train-threshold")
+        train_crossings = parse_crossings(args.train_crossing)
     except argparse.ArgumentTypeError as err:
         parser.error(str(err))
+    if args.train_window < 1:
+        parser.error(f"--train-window {args.train_window}: must be >= 1 episode")
     steps = dict(args.steps) or None
     try:
         runs = load_runs(args.runs)
     except NoRunsError as err:
         print(f"cbdpi.plot: error: {err}", file=sys.stderr)
         return 2
-    table = write_table(runs, args.table, steps, thresholds, train_thresholds)
-    plot_curves(runs, args.out, thresholds)
+    table = write_table(runs, args.table, steps, thresholds, train_thresholds, train_crossings, args.train_window)
+    plot_curves(runs, args.out, thresholds, args.train_window)
     print(table, end="")
     print(f"cbdpi.plot: {len(runs)} runs; wrote {args.out}" + (f" and {args.table}" if args.table else ""))
     return 0

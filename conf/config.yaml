@@ -83,7 +83,7 @@ logger:
 
 eval:
   interval: 10_000       # frames between deterministic evaluations (0: never)
-  episodes: 5
+  episodes: 10           # the same start states at every evaluation (cbdpi/evaluation.py)
 
 checkpoint:
   interval: 50_000       # frames between checkpoints (0: only at the end and on SIGINT/SIGTERM)

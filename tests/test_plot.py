@@ -80,7 +80,7 @@ def test_table_numbers_match_hand_computed_ones(runs_dir, tmp_path):
     # seed 0 never reaches -400 (max -600); seed 1 at 5000, seed 2 at 4000 (-300)
     assert sorted(ablation.reached) == [4000, 5000] and ablation.median_steps == 4500
 
-    assert "| label | seeds | return @ 3000 | return @ 5000 | steps to ≥ -400 | wall time (s) |" in table
+    assert "| label | seeds | eval @ 3000 | eval @ 5000 | steps to ≥ -400 | wall time (s) |" in table
     assert "| cbdpi | 3 | -600.0 ± 81.6 | -200.0 ± 81.6 | 4000 (3/3) | 110 |" in table
     assert "| cbdpi network.dueling=false | 3 | -766.7 ± 205.5 | -500.0 ± 100.0 (2/3) | 4500 (2/3) | 200 |" in table
 
@@ -172,11 +172,50 @@ def test_train_threshold_and_per_env_steps(runs_dir, tmp_path):
     assert plot.main([*args, "--train-threshold", "MountainCarContinuous-v0=0"]) == 0
     sections = {part.split("\n", 1)[0]: part for part in md.read_text().split("## ")[1:]}
     mountaincar, pendulum = sections["MountainCarContinuous-v0"], sections["Pendulum-v1"]
-    assert (
-        "| label | seeds | return @ 2000 | return @ 4000 | first training episode ≥ 0 | wall time (s) |" in mountaincar
-    )
+    assert "| label | seeds | eval @ 2000 | eval @ 4000 | first training episode ≥ 0 | wall time (s) |" in mountaincar
     assert "| sac | 2 | 0.0 ± 0.0 | 0.0 ± 0.0 | 3000 (1/2) | 50 |" in mountaincar
-    assert "return @ 3000 | return @ 5000 | wall time (s) |" in pendulum  # no train threshold for this env
+    assert "eval @ 3000 | eval @ 5000 | wall time (s) |" in pendulum  # no train threshold for this env
     assert "first training episode" not in pendulum
     with pytest.raises(SystemExit):
         plot.main([*args, "--train-threshold", "MountainCarContinuous-v0"])  # no =NUMBER
+
+
+def _write_train_episodes(run_dir: Path, env: str, rows):
+    csv_path = run_dir / f"cbdpi_{env}" / "scalars" / "train" / "episode_return.csv"
+    csv_path.parent.mkdir(parents=True)
+    csv_path.write_text("".join(f"{step},{value}\n" for step, value in rows))
+
+
+def test_smoothed_training_return_and_its_crossings_hand_computed(tmp_path):
+    # window 2: seed 0's episodes -120, -110, -80, 20, 60 end at 100, 300, 600, 900, 1000, so its
+    # means are -115 @300, -95 @600, -30 @900, 40 @1000; seed 1's -130, -130, -90, -50 give
+    # -130 @200, -110 @500, -70 @800
+    env = "BipedalWalker-v3"
+    episodes = {
+        0: [(100, -120.0), (300, -110.0), (600, -80.0), (900, 20.0), (1000, 60.0)],
+        1: [(200, -130.0), (400, -130.0), (500, -90.0), (800, -50.0)],
+    }
+    for seed, rows in episodes.items():
+        run_dir = tmp_path / env / "cbdpi" / str(seed)
+        _make_run(run_dir, "cbdpi", seed, ["algo=cbdpi"], [-100.0, -90.0], 10, env=env)
+        _write_train_episodes(run_dir, env, rows)
+    runs = plot.load_runs([tmp_path])
+    seed0 = next(r for r in runs if r.seed == 0)
+    steps, values = seed0.smoothed_train(window=2)
+    assert steps.tolist() == [300, 600, 900, 1000] and values.tolist() == [-115, -95, -30, 40]
+    assert seed0.first_smoothed_train_step(-100, window=2) == 600
+    assert seed0.first_smoothed_train_step(0, window=2) == 1000
+    assert seed0.smoothed_train_at(250, window=2) is None  # no full window yet
+    [row] = plot.summarize(runs, steps=[600, 900], train_crossings={env: [-100.0, 0.0]}, train_window=2)
+    # train @ 600: seed 0 -95, seed 1 -110 (its window ending at 500) -> mean -102.5, std 7.5
+    assert row.train_at_steps[600] == pytest.approx((-102.5, 7.5, 2))
+    assert row.train_at_steps[900] == pytest.approx((-50.0, 20.0, 2))  # -30 and -70
+    assert row.crossings == {-100.0: (600, 800), 0.0: (1000,)}
+    table = plot.format_table([row], train_window=2)
+    assert "| train @ 600 | train @ 900 | train ≥ -100 | train ≥ 0 |" in table
+    assert "| -102.5 ± 7.5 | -50.0 ± 20.0 | 700 (2/2) | 1000 (1/2) |" in table
+    png = tmp_path / "curves.png"
+    assert plot.main([str(tmp_path), "--out", str(png), "--train-window", "2", "--train-crossing", f"{env}=-100"]) == 0
+    assert png.stat().st_size > 0
+    with pytest.raises(SystemExit):
+        plot.main([str(tmp_path), "--out", str(png), "--train-window", "0"])

@@ -1,0 +1,49 @@
+"""The evaluation protocol: every evaluation of a run plays the same start states with the same
+random draws, so an unchanged policy always gets the same return."""
+
+import json
+
+import torch
+
+from cbdpi.actor import DiscriminatorActor, DiscriminatorNetwork
+from cbdpi.builders import make_env
+from cbdpi.evaluation import evaluate
+from conftest import TINY, compose_config, run_train
+
+
+def _pendulum_and_random_looking_actor():
+    cfg = compose_config(["env=Pendulum-v1"])
+    env = make_env(cfg.env, seed=3, num_envs=1)
+    network = DiscriminatorNetwork(3, 1, [16], zero_init_output=False)  # non-uniform pi
+    return env, DiscriminatorActor(network, env.action_spec_unbatched, num_candidates=64)
+
+
+def test_a_fixed_policy_gets_the_same_return_at_every_seeded_evaluation():
+    env, actor = _pendulum_and_random_looking_actor()
+    first = evaluate(env, actor, episodes=2, seed=10)
+    evaluate(env, actor, episodes=3)  # the env's and torch's generators move on in between
+    torch.rand(1000)
+    assert evaluate(env, actor, episodes=2, seed=10) == first
+    # without the fixed seed the next evaluation plays other start states
+    assert evaluate(env, actor, episodes=2) != first
+    assert evaluate(env, actor, episodes=2, seed=11) != first
+
+
+def test_evaluation_leaves_trainings_random_stream_alone():
+    env, actor = _pendulum_and_random_looking_actor()
+    torch.manual_seed(5)
+    expected = torch.rand(3)
+    torch.manual_seed(5)
+    evaluate(env, actor, episodes=1, seed=10)
+    assert torch.equal(torch.rand(3), expected)
+
+
+def test_a_run_whose_actor_never_trains_evaluates_the_same_every_time(tmp_path):
+    # actor_gradient_steps=0: the discriminator keeps its initial weights, so every evaluation
+    # must return exactly the same, at frames 30, 60 and 90
+    run_dir = tmp_path / "run"
+    args = ["env=Pendulum-v1", *TINY, "collector.total_frames=90", "schedule.actor_gradient_steps=0"]
+    result = run_train([*args, "eval.episodes=2", f"hydra.run.dir={run_dir}"], tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    returns = [r for _, r in json.loads((run_dir / "summary.json").read_text())["eval_returns"]]
+    assert len(returns) == 3 and len(set(returns)) == 1, returns
