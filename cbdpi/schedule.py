@@ -180,7 +180,7 @@ class CBDPIUpdater:
         }
 
     def load_state_dict(self, state: dict) -> None:
-        for fit, fit_state in zip(self.critic_fits, state["critic_fits"]):
+        for fit, fit_state in zip(self.critic_fits, state["critic_fits"], strict=True):
             fit.load_state_dict(fit_state)
         self.actor_fit.load_state_dict(state["actor_fit"])
         self.vae_fit.load_state_dict(state["vae_fit"])

@@ -1,0 +1,73 @@
+"""Continuous BDPI from Python, configured and as fast as ``train.py``.
+
+    from cbdpi.agent import make_cbdpi
+
+    agent = make_cbdpi(env, ["env=Pendulum-v1"])   # conf/config.yaml + Pendulum's env file
+    for data in Collector(env, agent.actor, frames_per_batch=1, total_frames=15_000):
+        agent.replay_buffer.extend(data.reshape(-1))
+        if agent.ready():
+            agent.update()                            # one pass of Algorithm 1
+
+``make_cbdpi`` composes the same Hydra configuration ``train.py`` runs (``conf/``, any override
+``train.py`` takes) and builds the same parts with the same builders: the fast path (compiled
+where a C++ compiler exists, the configured precision, glibc's malloc tuned), the actor as a
+TorchRL policy, the ``CBDPILoss`` and its updater, and a replay buffer. The env is yours: any
+TorchRL env with a flat ``observation`` and a bounded continuous action (``cbdpi.builders.make_env``
+adds the transforms ``train.py`` uses).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig
+from tensordict import TensorDict
+from torchrl.data import TensorDictReplayBuffer
+from torchrl.envs import EnvBase
+
+from cbdpi.builders import make_agent, make_replay_buffer, make_updater, resolve_device, tune_malloc
+
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+
+
+def compose_config(overrides: Sequence[str] = ()) -> DictConfig:
+    """``conf/config.yaml`` composed with ``overrides`` (``train.py``'s syntax), as train.py sees it."""
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose("config", overrides=list(overrides))
+
+
+@dataclass
+class CBDPIAgent:
+    """The parts ``train.py`` trains, built from one configuration."""
+
+    cfg: DictConfig
+    actor: torch.nn.Module  # the acting policy (observation -> action), any TorchRL collector runs it
+    loss: torch.nn.Module  # CBDPILoss (or SACLoss for algo=sac)
+    updater: object  # CBDPIUpdater (or SACUpdater): sample(buffer), update(batch)
+    replay_buffer: TensorDictReplayBuffer
+
+    def ready(self) -> bool:
+        """Whether the buffer holds a batch and the warm-up (``collector.init_random_frames``) is over."""
+        have = len(self.replay_buffer)
+        return have >= self.updater.batch_size and have >= self.cfg.collector.init_random_frames
+
+    def update(self) -> TensorDict:
+        """One update on a batch sampled from ``replay_buffer`` (Algorithm 1 for CBDPI); its metrics."""
+        return self.updater.update(self.updater.sample(self.replay_buffer))
+
+
+def make_cbdpi(
+    env: EnvBase, overrides: Sequence[str] = (), device: str | None = None, scratch_dir: str | None = None
+) -> CBDPIAgent:
+    """The agent for ``env`` with the configuration ``train.py`` would run with ``overrides``
+    (e.g. ``["env=Pendulum-v1", "critics=8"]``; ``env=...`` picks an env file's hyper-parameters,
+    the env itself is ``env``). ``device``: default the configuration's (``auto``)."""
+    cfg = compose_config(overrides)
+    tune_malloc()
+    actor, loss = make_agent(cfg, env, resolve_device(device or cfg.device))
+    updater = make_updater(cfg, loss)
+    return CBDPIAgent(cfg, actor, loss, updater, make_replay_buffer(cfg, scratch_dir))
