@@ -9,6 +9,7 @@ from omegaconf import OmegaConf
 
 from cbdpi.builders import make_env, resolve_device
 from cbdpi.env_state import env_state, restore_env
+from cbdpi.errors import ConfigError
 from conftest import TINY as TINY_RUN
 from conftest import compose_config, run_train
 from train import train
@@ -96,9 +97,16 @@ def test_env_state_replay_restores_a_running_episode(env_name):
         assert torch.equal(out["next", "reward"], out_copy["next", "reward"])
 
 
-def test_devices():
+def test_devices(monkeypatch):
     assert resolve_device("cpu") == torch.device("cpu")
-    assert resolve_device("auto") == torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    assert resolve_device("auto") == torch.device("cuda") and resolve_device("cuda:1") == torch.device("cuda:1")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert resolve_device("auto") == torch.device("cpu")
+    with pytest.raises(ConfigError, match="CUDA is not available"):
+        resolve_device("cuda")
+    with pytest.raises(ConfigError, match="only cpu and cuda"):
+        resolve_device("meta")
 
 
 def test_resuming_batched_envs_starts_new_episodes_with_a_warning(tmp_path):

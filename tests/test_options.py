@@ -1,0 +1,115 @@
+"""What each less-used option changes: one cheap check per option."""
+
+import copy
+from pathlib import Path
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from cbdpi.schedule import CBDPIUpdater
+from cbdpi.vae import ConditionalVAE
+from conftest import TINY, compose_config, make_loss
+from train import train
+
+NC, N = 3, 8
+
+
+def _batch():
+    return TensorDict(
+        {
+            "observation": torch.randn(NC, N, 5),
+            "action": torch.rand(NC, N, 2) * 2 - 1,
+            "next": {
+                "observation": torch.randn(NC, N, 5),
+                "reward": torch.randn(NC, N, 1),
+                "terminated": torch.zeros(NC, N, 1, dtype=torch.bool),
+            },
+        },
+        [NC, N],
+    )
+
+
+def _record_actor_fits(updater):
+    calls = []
+    fit = updater.actor_fit
+
+    def recording(obs, actions, targets, steps):
+        calls.append(obs.shape[0])
+        return fit(obs, actions, targets, steps=steps)
+
+    updater.actor_fit = recording
+    return calls
+
+
+def test_actor_update_batched_pools_all_critics_batches_into_one_fit():
+    sequential = CBDPIUpdater(make_loss(num_critics=NC), batch_size=N)
+    batched = CBDPIUpdater(make_loss(num_critics=NC), batch_size=N, actor_update="batched")
+    calls_seq, calls_bat = _record_actor_fits(sequential), _record_actor_fits(batched)
+    sequential.update(_batch())
+    batched.update(_batch())
+    assert calls_seq == [N] * NC  # one fit per critic, in turn (Algorithm 1)
+    assert calls_bat == [NC * N]
+
+
+def test_two_training_iterations_swap_twice_and_train_both_slots():
+    loss = make_loss(num_critics=NC)
+    before = copy.deepcopy(loss)
+    updater = CBDPIUpdater(loss, batch_size=N, training_iterations=2)
+    updater.update(_batch())
+    assert int(loss.critics.a_slot) == int(before.critics.a_slot)  # swapped twice
+    for slot, old in zip(loss.critics.slots, before.critics.slots, strict=True):
+        assert not torch.equal(slot.advantage.w_input, old.advantage.w_input)  # each slot was Q^A once
+    noise = loss.draw_noise(NC, N, training_iterations=2)
+    assert noise["vae_z"].shape[0] == 2 and noise["stabilize_actions"].shape[0] == 2  # fresh draws per iteration
+
+
+def test_plain_critics_without_the_dueling_head_train_and_are_unbounded():
+    loss = make_loss(num_critics=NC, rho=1.0)
+    plain = make_loss(num_critics=NC, rho=1.0)
+    plain.critics.slots = torch.nn.ModuleList(
+        type(slot)(NC, 5, 2, [16], rho=1.0, dueling=False) for slot in loss.critics.slots
+    )
+    assert all(slot.value is None for slot in plain.critics.slots)
+    with torch.no_grad():
+        plain.critics.q_a.advantage.rest.biases[-1].fill_(50.0)  # a dueling Q could never exceed V(s)
+    q = plain.critics.q_a(torch.randn(NC, N, 5), torch.rand(NC, N, 4, 2))
+    assert (q > 40).all()
+    before = copy.deepcopy(plain)
+    CBDPIUpdater(plain, batch_size=N).update(_batch())
+    trained = plain.critics.slots[int(plain.critics.a_slot)].advantage.w_input
+    assert not torch.equal(trained, before.critics.slots[int(plain.critics.a_slot)].advantage.w_input)
+
+
+def test_kl_reduction_sum_is_latent_dim_times_the_mean():
+    loss = make_loss()
+    box = loss.action_box
+    mean_vae = ConditionalVAE(5, box, [16], latent_dim=3, kl_reduction="mean")
+    sum_vae = copy.deepcopy(mean_vae)
+    sum_vae.kl_reduction = "sum"
+    obs, action, eps = torch.randn(10, 5), torch.rand(10, 2), torch.randn(10, 3)
+    _, recon_mean, kl_mean = mean_vae.loss(obs, action, eps)
+    _, recon_sum, kl_sum = sum_vae.loss(obs, action, eps)
+    assert torch.equal(recon_mean, recon_sum)
+    torch.testing.assert_close(kl_sum, 3 * kl_mean)
+    assert kl_mean > 0
+
+
+def _tiny(*extra):
+    return compose_config(["env=Pendulum-v1", *TINY, "eval.interval=0", "checkpoint.interval=0", *extra])
+
+
+@pytest.mark.slow
+def test_updates_per_batch_runs_that_many_updates_per_collected_batch(tmp_path):
+    (tmp_path / "once").mkdir()
+    (tmp_path / "twice").mkdir()
+    once = train(_tiny("logger.backend=none"), str(tmp_path / "once"))
+    twice = train(_tiny("logger.backend=none", "schedule.updates_per_batch=2"), str(tmp_path / "twice"))
+    assert once["updates"] == 41 and twice["updates"] == 82  # frames 20..60, one or two each
+
+
+@pytest.mark.slow
+def test_tensorboard_logger_writes_event_files(tmp_path):
+    train(_tiny("logger.backend=tensorboard"), str(tmp_path))
+    events = list(Path(tmp_path).rglob("events.out.tfevents.*"))
+    assert events and events[0].stat().st_size > 0
