@@ -25,6 +25,7 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from tqdm import tqdm
 
+from cbdpi.algo.updater import NonFiniteLossError
 from cbdpi.builders import (
     make_agent,
     make_collector,
@@ -40,7 +41,6 @@ from cbdpi.env_state import env_state, restore_env, restore_rng_only
 from cbdpi.errors import ConfigError, resume_config, validate_config
 from cbdpi.evaluation import evaluate
 from cbdpi.guard import NonFiniteGuard
-from cbdpi.schedule import NonFiniteLossError
 
 # hydra.run.dir of a resumed run is the run's own directory (conf/config.yaml), and Hydra's
 # bookkeeping of the resume goes to .hydra/resume-<time>, so the original .hydra/ stays intact.

@@ -5,7 +5,7 @@ Compares, in one run and on the same batch and random draws:
              ``--precision`` (default bf16 where the machine has bf16 units)
   fast_fp32  the same path in fp32 (when --precision is bf16)
   eager      the fp32 code with compile=false
-  loop       a straightforward fp32 per-critic loop (cbdpi.reference: unstacked, unfactorised)
+  loop       a straightforward fp32 per-critic loop (cbdpi.algo.reference: unstacked, unfactorised)
 and the actor's cost per env step (4096 candidates); then the cost of one env step (update +
 acting + sampling the batch), the fast path's ms per part of Algorithm 1 (torch.profiler over
 the update's ``record_function`` labels), a hand count of the update's FLOPs against this
@@ -30,14 +30,14 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import Bounded
 
-from cbdpi.actor import DiscriminatorActor, DiscriminatorNetwork
-from cbdpi.box import ActionBox
+from cbdpi.algo.actor import DiscriminatorActor, DiscriminatorNetwork
+from cbdpi.algo.box import ActionBox
+from cbdpi.algo.critics import CriticEnsemble
+from cbdpi.algo.loss import CBDPILoss
+from cbdpi.algo.reference import reference_update
+from cbdpi.algo.updater import PRECISIONS, CBDPIUpdater
+from cbdpi.algo.vae import ConditionalVAE
 from cbdpi.builders import bf16_supported, resolve_precision, tune_malloc
-from cbdpi.critics import CriticEnsemble
-from cbdpi.loss import CBDPILoss
-from cbdpi.reference import reference_update
-from cbdpi.schedule import PRECISIONS, CBDPIUpdater
-from cbdpi.vae import ConditionalVAE
 
 
 def build(args, compile, precision="fp32"):
@@ -92,7 +92,7 @@ def matmul_peak_gflops(size=2048, repeats=5, dtype=torch.float32) -> float:
 
 
 def sac_update_ms(repeats) -> float:
-    """One update of the SAC baseline (cbdpi.sac, the paper's settings) on BipedalWalker shapes."""
+    """One update of the SAC baseline (cbdpi.baselines.sac, the paper's settings) on BipedalWalker shapes."""
     from pathlib import Path
 
     from hydra import compose, initialize_config_dir

@@ -33,15 +33,15 @@ from torchrl.envs import (
 from torchrl.envs.utils import ExplorationType
 from torchrl.record.loggers import get_logger
 
-from cbdpi.actor import DiscriminatorActor, DiscriminatorNetwork, VAEActor
-from cbdpi.box import ActionBox
-from cbdpi.critics import CriticEnsemble
+from cbdpi.algo.actor import DiscriminatorActor, DiscriminatorNetwork, VAEActor
+from cbdpi.algo.box import ActionBox
+from cbdpi.algo.critics import CriticEnsemble
+from cbdpi.algo.loss import CBDPILoss
+from cbdpi.algo.updater import CBDPIUpdater
+from cbdpi.algo.vae import ConditionalVAE
+from cbdpi.baselines.sac import make_sac_agent, make_sac_updater
 from cbdpi.env_state import EpisodeReplay
 from cbdpi.errors import ConfigError
-from cbdpi.loss import CBDPILoss
-from cbdpi.sac import make_sac_agent, make_sac_updater
-from cbdpi.schedule import CBDPIUpdater
-from cbdpi.vae import ConditionalVAE
 
 
 def tune_malloc() -> None:
@@ -193,7 +193,7 @@ def resolve_precision(name: str, device: torch.device | str = "cpu") -> str:
 def make_agent(cfg, env: EnvBase, device: torch.device | str = "cpu") -> tuple[DiscriminatorActor, CBDPILoss]:
     """The acting policy and the loss module (critics, shared VAE), sized from the env's specs.
 
-    ``algo=sac`` swaps in the Soft Actor-Critic baseline (``cbdpi.sac``); the rest of the
+    ``algo=sac`` swaps in the Soft Actor-Critic baseline (``cbdpi.baselines.sac``); the rest of the
     pipeline (env, collector, buffer, logging, evaluation, checkpoints) is the same."""
     if cfg.algo == "sac":
         return make_sac_agent(cfg, env, device)

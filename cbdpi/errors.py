@@ -94,10 +94,10 @@ def validate_config(cfg: Mapping) -> None:
         _require_layer_widths(f"network.{name}", cfg.network[name])
     _require(cfg.network.vae_latent >= 1, "network.vae_latent", "must be >= 1", cfg.network.vae_latent)
     # the allowed values are the ones the modules themselves accept
-    from cbdpi.actor import ACTOR_KINDS, ON_REJECT
-    from cbdpi.loss import GREEDY_Q
-    from cbdpi.schedule import ACTOR_UPDATES
-    from cbdpi.vae import KL_REDUCTIONS
+    from cbdpi.algo.actor import ACTOR_KINDS, ON_REJECT
+    from cbdpi.algo.loss import GREEDY_Q
+    from cbdpi.algo.updater import ACTOR_UPDATES
+    from cbdpi.algo.vae import KL_REDUCTIONS
 
     choices = {
         "loss.greedy_q": (loss.greedy_q, GREEDY_Q),

@@ -8,7 +8,7 @@ import copy
 import torch
 from torch.utils._pytree import tree_map
 
-from cbdpi.schedule import NonFiniteLossError
+from cbdpi.algo.updater import NonFiniteLossError
 
 
 def _clone(value):

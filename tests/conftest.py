@@ -7,11 +7,11 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from cbdpi.actor import DiscriminatorNetwork
-from cbdpi.box import ActionBox
-from cbdpi.critics import CriticEnsemble
-from cbdpi.loss import CBDPILoss
-from cbdpi.vae import ConditionalVAE
+from cbdpi.algo.actor import DiscriminatorNetwork
+from cbdpi.algo.box import ActionBox
+from cbdpi.algo.critics import CriticEnsemble
+from cbdpi.algo.loss import CBDPILoss
+from cbdpi.algo.vae import ConditionalVAE
 
 
 def make_loss(num_critics=3, obs_dim=5, action_dim=2, hidden=(16,), rho=4.0, compile=False, **kwargs):

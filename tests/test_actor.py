@@ -7,9 +7,9 @@ from torchrl.data import Bounded
 from torchrl.envs import GymEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from cbdpi.actor import DiscriminatorActor, DiscriminatorNetwork
-from cbdpi.fit import OptimizerFit
-from cbdpi.loss import actor_mse
+from cbdpi.algo.actor import DiscriminatorActor, DiscriminatorNetwork
+from cbdpi.algo.fit import OptimizerFit
+from cbdpi.algo.loss import actor_mse
 from conftest import make_loss
 
 
@@ -104,12 +104,12 @@ def test_collector_runs_the_actor_on_bipedal_walker():
 
 def test_vae_actor_ablation_imitates_the_greedy_actions():
     """actor.kind=vae (4.3): the actor is a conditional VAE fit on (s, A*) by the updater."""
-    from cbdpi.actor import VAEActor
-    from cbdpi.box import ActionBox
-    from cbdpi.critics import CriticEnsemble
-    from cbdpi.loss import CBDPILoss
-    from cbdpi.schedule import CBDPIUpdater
-    from cbdpi.vae import ConditionalVAE
+    from cbdpi.algo.actor import VAEActor
+    from cbdpi.algo.box import ActionBox
+    from cbdpi.algo.critics import CriticEnsemble
+    from cbdpi.algo.loss import CBDPILoss
+    from cbdpi.algo.updater import CBDPIUpdater
+    from cbdpi.algo.vae import ConditionalVAE
 
     spec = _spec([-1.0, -1.0], [1.0, 1.0])
     box = ActionBox(spec.space.low, spec.space.high)

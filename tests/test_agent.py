@@ -5,7 +5,7 @@ import warnings
 
 import pytest
 
-from cbdpi.fit import AdamFit
+from cbdpi.algo.fit import AdamFit
 from conftest import ROOT, TINY
 
 # the sizes of TINY, without its compile=false: the snippet must get the compiled path

@@ -7,10 +7,10 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.envs import GymEnv, Transform, TransformedEnv
 
+from cbdpi.algo.updater import NonFiniteLossError
 from cbdpi.checkpoint import CHECKPOINT_DIR, LATEST, latest_checkpoint
 from cbdpi.errors import ConfigError, resume_config
 from cbdpi.guard import NonFiniteGuard
-from cbdpi.schedule import NonFiniteLossError
 from conftest import ROOT, compose_config
 from conftest import TINY as TINY_RUN
 from train import train

@@ -5,7 +5,7 @@ import json
 
 import torch
 
-from cbdpi.actor import DiscriminatorActor, DiscriminatorNetwork
+from cbdpi.algo.actor import DiscriminatorActor, DiscriminatorNetwork
 from cbdpi.builders import make_env
 from cbdpi.evaluation import evaluate
 from conftest import TINY, compose_config, run_train

@@ -6,9 +6,9 @@ import copy
 import pytest
 import torch
 
-from cbdpi.actor import DiscriminatorNetwork
-from cbdpi.fit import AdamFit, OptimizerFit
-from cbdpi.loss import actor_mse
+from cbdpi.algo.actor import DiscriminatorNetwork
+from cbdpi.algo.fit import AdamFit, OptimizerFit
+from cbdpi.algo.loss import actor_mse
 
 
 def _data():

@@ -8,12 +8,12 @@ from torchrl.data import Bounded, Composite, LazyTensorStorage, TensorDictReplay
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from cbdpi.actor import DiscriminatorActor, DiscriminatorNetwork
-from cbdpi.box import ActionBox
-from cbdpi.critics import CriticEnsemble
-from cbdpi.loss import CBDPILoss
-from cbdpi.schedule import CBDPIUpdater
-from cbdpi.vae import ConditionalVAE
+from cbdpi.algo.actor import DiscriminatorActor, DiscriminatorNetwork
+from cbdpi.algo.box import ActionBox
+from cbdpi.algo.critics import CriticEnsemble
+from cbdpi.algo.loss import CBDPILoss
+from cbdpi.algo.updater import CBDPIUpdater
+from cbdpi.algo.vae import ConditionalVAE
 
 
 class ReachTargetEnv(EnvBase):

@@ -7,8 +7,8 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from cbdpi.schedule import CBDPIUpdater
-from cbdpi.vae import ConditionalVAE
+from cbdpi.algo.updater import CBDPIUpdater
+from cbdpi.algo.vae import ConditionalVAE
 from conftest import TINY, compose_config, make_loss
 from train import train
 

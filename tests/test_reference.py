@@ -7,8 +7,8 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from cbdpi.reference import actor_tensors, critic_tensors, reference_update
-from cbdpi.schedule import CBDPIUpdater
+from cbdpi.algo.reference import actor_tensors, critic_tensors, reference_update
+from cbdpi.algo.updater import CBDPIUpdater
 from conftest import make_loss
 
 NC, N, OBS, ACT = 3, 8, 4, 2

@@ -7,10 +7,10 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from cbdpi.algo.updater import NonFiniteLossError
+from cbdpi.baselines.sac import SACUpdater, make_sac_agent, make_sac_updater
 from cbdpi.builders import make_env, make_replay_buffer
 from cbdpi.evaluation import evaluate
-from cbdpi.sac import SACUpdater, make_sac_agent, make_sac_updater
-from cbdpi.schedule import NonFiniteLossError
 from conftest import compose_config
 
 

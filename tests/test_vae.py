@@ -2,10 +2,10 @@
 
 import torch
 
-from cbdpi.box import ActionBox
-from cbdpi.fit import OptimizerFit
-from cbdpi.loss import vae_elbo_loss
-from cbdpi.vae import ConditionalVAE
+from cbdpi.algo.box import ActionBox
+from cbdpi.algo.fit import OptimizerFit
+from cbdpi.algo.loss import vae_elbo_loss
+from cbdpi.algo.vae import ConditionalVAE
 
 
 def test_vae_learns_state_conditional_actions():

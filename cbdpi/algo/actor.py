@@ -17,8 +17,8 @@ from torch import nn
 from torchrl.data import Composite
 from torchrl.envs.utils import ExplorationType, exploration_type
 
-from cbdpi.box import ActionBox
-from cbdpi.stacked import StackedStateInputMLP
+from cbdpi.algo.box import ActionBox
+from cbdpi.algo.stacked import StackedStateInputMLP
 
 ON_REJECT = ("proportional", "best", "uniform")
 

@@ -2,7 +2,7 @@
 
 All critic quantities are batched over the ``Nc`` critics: tensors are ``[Nc, N, ...]``, one batch
 of ``N`` experiences per critic (Algorithm 1). The methods are the pieces the update schedule
-(``cbdpi.schedule``) strings together; ``forward`` evaluates every loss term once on a batch, the
+(``cbdpi.algo.updater``) strings together; ``forward`` evaluates every loss term once on a batch, the
 TorchRL way, for logging or for users who write their own loop.
 
 Equations (paper numbering):
@@ -22,10 +22,10 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.objectives import LossModule
 
-from cbdpi.actor import DiscriminatorNetwork
-from cbdpi.box import ActionBox
-from cbdpi.critics import CriticEnsemble, StackedQNetwork
-from cbdpi.vae import ConditionalVAE
+from cbdpi.algo.actor import DiscriminatorNetwork
+from cbdpi.algo.box import ActionBox
+from cbdpi.algo.critics import CriticEnsemble, StackedQNetwork
+from cbdpi.algo.vae import ConditionalVAE
 
 GREEDY_Q = ("min", "q_a")
 
@@ -134,7 +134,7 @@ class CBDPILoss(LossModule):
         clip_actor_targets: clip Eq. 5's targets to [0, 1] (pi is a sigmoid; targets outside
             can never be reached and only push its logit without bound).
         compile: ``torch.compile`` the no-grad candidate evaluations (greedy step and V(s')).
-            (The training fits are compiled by the schedule, see ``cbdpi.fit``.)
+            (The training fits are compiled by the schedule, see ``cbdpi.algo.fit``.)
     """
 
     @dataclass

@@ -11,8 +11,8 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from cbdpi.box import ActionBox
-from cbdpi.stacked import StackedStateInputMLP
+from cbdpi.algo.box import ActionBox
+from cbdpi.algo.stacked import StackedStateInputMLP
 
 # Clamp of log sigma^2, as BCQ clamps log sigma to [-4, 15]: keeps exp() finite early on.
 LOG_VAR_MIN, LOG_VAR_MAX = -8.0, 30.0

@@ -25,9 +25,9 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torch.profiler import record_function
 
-from cbdpi.fit import make_fit
-from cbdpi.loss import CBDPILoss, actor_mse, critic_mse, vae_elbo_loss
-from cbdpi.vae import ConditionalVAE
+from cbdpi.algo.fit import make_fit
+from cbdpi.algo.loss import CBDPILoss, actor_mse, critic_mse, vae_elbo_loss
+from cbdpi.algo.vae import ConditionalVAE
 
 ACTOR_UPDATES = ("sequential", "batched")
 PRECISIONS = ("fp32", "bf16")
@@ -42,7 +42,7 @@ class CBDPIUpdater:
 
     Each critic slot (Nc stacked Q-networks) has one Adam, so Q^B's Adam state stays idle while
     Q^A trains, as with separate optimisers per network; the VAE and the actor have one each.
-    ``compile``: compiled ``AdamFit`` fits instead of ``torch.optim.Adam`` loops (``cbdpi.fit``).
+    ``compile``: compiled ``AdamFit`` fits instead of ``torch.optim.Adam`` loops (``cbdpi.algo.fit``).
     """
 
     def __init__(

@@ -3,7 +3,7 @@
 Every critic gets its own unstacked Q^A / Q^B tensors and its own Adam, networks are evaluated on
 concatenated ``[s; a]`` inputs exactly as the paper describes them, and nothing is factorised,
 batched over critics or compiled. ``tests/test_reference.py`` proves that the fast path
-(``cbdpi.schedule.CBDPIUpdater``) produces the same parameters after one update, and
+(``cbdpi.algo.updater.CBDPIUpdater``) produces the same parameters after one update, and
 ``benchmarks/update_step.py`` times both. It covers the default options (dueling critics with
 one hidden layer, stabilisation, ``greedy_q=min``, sequential actor, clipped Eq. 5 targets).
 """
@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
-from cbdpi.loss import CBDPILoss
+from cbdpi.algo.loss import CBDPILoss
 
 
 def critic_tensors(slot, i: int) -> dict[str, torch.Tensor]:

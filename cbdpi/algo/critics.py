@@ -15,7 +15,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from cbdpi.stacked import StackedMLP, StackedStateInputMLP
+from cbdpi.algo.stacked import StackedMLP, StackedStateInputMLP
 
 
 class StackedQNetwork(nn.Module):

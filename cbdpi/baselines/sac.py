@@ -2,7 +2,7 @@
 
 ``make_sac_agent`` builds the tanh-Gaussian actor and the ``SACLoss`` (twin Q critics with
 target copies, tuned entropy coefficient); ``SACUpdater`` has the interface of
-``cbdpi.schedule.CBDPIUpdater`` (``batch_size``, ``sample``, ``update``, ``num_updates``,
+``cbdpi.algo.updater.CBDPIUpdater`` (``batch_size``, ``sample``, ``update``, ``num_updates``,
 ``state_dict``) so that train.py's loop drives either agent.
 
 Bootstrapping stops on ``("next", "terminated")`` only (TorchRL's TD(0) estimator reads the
@@ -19,7 +19,7 @@ from torchrl.envs import EnvBase
 from torchrl.modules import MLP, NormalParamExtractor, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 
-from cbdpi.schedule import NonFiniteLossError
+from cbdpi.algo.updater import NonFiniteLossError
 
 METRICS = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")
 LOSSES = ("loss_actor", "loss_qvalue", "loss_alpha")

@@ -15,6 +15,7 @@ them all. Adam is element-wise, so training stacked members is exactly training 
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Sequence
 
@@ -55,7 +56,7 @@ class StackedMLP(nn.Module):
             # to bf16's 8 bits would carry a rounding error as large as the TD residual it is fit
             # on (|Q| ~ rho, residuals ~ rho / 50), while the hidden layers' rounding averages out
             # over the output's sum.
-            with torch.autocast(x.device.type, enabled=False):
+            with _without_autocast(x):
                 x = torch.baddbmm(b, x.float(), w)
         return x
 
@@ -118,11 +119,19 @@ class StackedStateInputMLP(nn.Module):
         return candidate_outputs(features, x_t, self.w_input, w, bias)
 
 
+def _without_autocast(x: torch.Tensor):
+    device = x.device.type
+    if device in ("cpu", "cuda") and torch.is_autocast_enabled(device):
+        return torch.autocast(device, enabled=False)
+    return contextlib.nullcontext()
+
+
 def _fuse_elementwise(x: torch.Tensor) -> bool:
     # Under torch.compile in fp32, the element-wise form of a one-output network (below) beats
     # the matmuls in the training fits as well (critic fit ~1.5x, measured); under bf16 autocast
     # the matmuls win, since they then run on the bf16 units.
-    return torch.compiler.is_compiling() and not torch.is_autocast_enabled(x.device.type)
+    device = x.device.type
+    return torch.compiler.is_compiling() and not (device in ("cpu", "cuda") and torch.is_autocast_enabled(device))
 
 
 def fused_output_column(

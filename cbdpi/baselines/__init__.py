@@ -1,0 +1,1 @@
+"""Baselines run through the same pipeline as Continuous BDPI (``algo=sac``)."""
