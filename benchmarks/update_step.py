@@ -33,7 +33,7 @@ from torchrl.data import Bounded
 from cbdpi.algo.actor import DiscriminatorActor, DiscriminatorNetwork
 from cbdpi.algo.box import ActionBox
 from cbdpi.algo.critics import CriticEnsemble
-from cbdpi.algo.loss import CBDPILoss
+from cbdpi.algo.loss import CBDPILoss, draw_noise
 from cbdpi.algo.reference import reference_update
 from cbdpi.algo.updater import PRECISIONS, CBDPIUpdater
 from cbdpi.algo.vae import ConditionalVAE
@@ -189,7 +189,7 @@ def main():
     eager_updater.update(batch)
     result["eager_ms"] = round(timed(lambda: eager_updater.update(batch), max(2, args.repeats // 2)), 1)
 
-    noise = eager_loss.draw_noise(nc, n)
+    noise = draw_noise(eager_loss, nc, n)
     ref_loss = copy.deepcopy(eager_loss)
     result["loop_ms"] = round(timed(lambda: reference_update(ref_loss, batch, noise), args.loop_repeats), 1)
 

@@ -116,7 +116,7 @@ def test_q_spread_is_max_minus_min_over_candidates(monkeypatch):
     q = torch.minimum(loss.critics.q_a(obs, candidates), loss.critics.q_b(obs, candidates))
     greedy, spread = loss.greedy_actions_and_spread(obs, candidates)
     torch.testing.assert_close(spread, q.max(-1).values - q.min(-1).values)
-    monkeypatch.setattr("cbdpi.algo.loss._EAGER_CHUNK_ELEMENTS", 1)
+    monkeypatch.setattr("cbdpi.algo.candidates.EAGER_CHUNK_ELEMENTS", 1)
     chunked_greedy, chunked_spread = loss.greedy_actions_and_spread(obs, candidates)
     torch.testing.assert_close(chunked_greedy, greedy)
     torch.testing.assert_close(chunked_spread, spread)

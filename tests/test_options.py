@@ -7,6 +7,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from cbdpi.algo.loss import draw_noise
 from cbdpi.algo.updater import CBDPIUpdater
 from cbdpi.algo.vae import ConditionalVAE
 from conftest import TINY, compose_config, make_loss
@@ -60,7 +61,7 @@ def test_two_training_iterations_swap_twice_and_train_both_slots():
     assert int(loss.critics.a_slot) == int(before.critics.a_slot)  # swapped twice
     for slot, old in zip(loss.critics.slots, before.critics.slots, strict=True):
         assert not torch.equal(slot.advantage.w_input, old.advantage.w_input)  # each slot was Q^A once
-    noise = loss.draw_noise(NC, N, training_iterations=2)
+    noise = draw_noise(loss, NC, N, training_iterations=2)
     assert noise["vae_z"].shape[0] == 2 and noise["stabilize_actions"].shape[0] == 2  # fresh draws per iteration
 
 

@@ -7,6 +7,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from cbdpi.algo.loss import draw_noise
 from cbdpi.algo.reference import actor_tensors, critic_tensors, reference_update
 from cbdpi.algo.updater import CBDPIUpdater
 from conftest import make_loss
@@ -41,7 +42,7 @@ def test_fast_update_equals_per_critic_reference(compile):
     ref_loss = copy.deepcopy(loss)
     initial = copy.deepcopy(loss)
     batch = _batch()
-    noise = loss.draw_noise(NC, N)
+    noise = draw_noise(loss, NC, N)
     noise["greedy_candidates"] = noise["greedy_candidates"][:, :, :17]
     noise["vae_z"] = noise["vae_z"][..., :9, :]
     # lr 1e-2 rather than 1e-4: Adam is invariant to the gradient's scale, so small errors in the
@@ -108,7 +109,7 @@ def test_bf16_update_takes_the_fp32_step():
     fp32 = make_loss(num_critics=nc, obs_dim=OBS, action_dim=ACT, hidden=(hidden,), compile=True)
     low, initial = copy.deepcopy(fp32), copy.deepcopy(fp32)
     batch = _batch(nc, n)
-    noise = fp32.draw_noise(nc, n)
+    noise = draw_noise(fp32, nc, n)
     lr = 1e-3
     fast = CBDPIUpdater(fp32, batch_size=n, compile=True, critic_lr=lr, actor_lr=lr, vae_lr=lr)
     bf16 = CBDPIUpdater(low, batch_size=n, compile=True, critic_lr=lr, actor_lr=lr, vae_lr=lr, precision="bf16")

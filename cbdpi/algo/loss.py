@@ -1,9 +1,9 @@
 """``CBDPILoss``: the critic ensemble, the shared VAE and every equation of Continuous BDPI.
 
 All critic quantities are batched over the ``Nc`` critics: tensors are ``[Nc, N, ...]``, one batch
-of ``N`` experiences per critic (Algorithm 1). The methods are the pieces the update schedule
-(``cbdpi.algo.updater``) strings together; ``forward`` evaluates every loss term once on a batch, the
-TorchRL way, for logging or for users who write their own loop.
+of ``N`` experiences per critic (Algorithm 1). The methods are the pieces Algorithm 1
+(``cbdpi.algo.updater``, the one place that runs it) strings together; ``forward`` evaluates every
+loss term once on a batch, the TorchRL way, as diagnostics.
 
 Equations (paper numbering):
     Eq. 3   ``vae_loss``             L = L_recon + 1/2 L_KL
@@ -24,35 +24,11 @@ from torchrl.objectives import LossModule
 
 from cbdpi.algo.actor import DiscriminatorNetwork
 from cbdpi.algo.box import ActionBox
+from cbdpi.algo.candidates import CandidateEvaluator
 from cbdpi.algo.critics import CriticEnsemble, StackedQNetwork
 from cbdpi.algo.vae import ConditionalVAE
 
 GREEDY_Q = ("min", "q_a")
-
-# Eager evaluation of many candidates per state is done in chunks of about this many hidden
-# activations, so that a chunk stays in cache instead of streaming gigabytes through memory.
-_EAGER_CHUNK_ELEMENTS = 1 << 23
-
-# Inductor stops fusing a pointwise chain once it reads more than 12 inputs and materialises the
-# [Nc, N, K, H] activations instead; the VAE decoder's 8 latent inputs cross that line (10x
-# slower, measured). Raising the thresholds keeps each candidate evaluation one fused loop.
-_COMPILE_OPTIONS = {
-    "realize_reads_threshold": 64,
-    "realize_opcount_threshold": 256,
-    "realize_cpu_opcount_threshold": 256,
-    "realize_acc_reads_threshold": 64,
-    "realize_cpu_acc_reads_threshold": 64,
-}
-
-
-def _q_candidates(q_a: StackedQNetwork, q_b: StackedQNetwork | None, obs, actions) -> torch.Tensor:
-    """Q^A(s, a) or min(Q^A, Q^B)(s, a) for ``actions: [Nc, N, K, A]``; state parts once per state."""
-    q = q_a(obs, actions)
-    return q if q_b is None else torch.minimum(q, q_b(obs, actions))
-
-
-def _best_candidate(q_a, q_b, obs, actions) -> tuple[torch.Tensor, torch.Tensor]:
-    return _q_candidates(q_a, q_b, obs, actions).max(-1)
 
 
 def critic_mse(q_a: StackedQNetwork, obs, actions, targets) -> torch.Tensor:
@@ -71,47 +47,6 @@ def actor_mse(actor_network: DiscriminatorNetwork, obs, actions, targets) -> tor
 def vae_elbo_loss(vae: ConditionalVAE, obs, action, eps) -> torch.Tensor:
     """Eq. 3 (the total only), in the ``fn(module, *data)`` form the fits take."""
     return vae.loss(obs, action, eps)[0]
-
-
-def _decode(vae: ConditionalVAE, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-    """Decoder actions for ``z: [Nc, N, K, latent]`` at ``obs: [Nc, N, O]`` -> ``[Nc, N, K, A]``."""
-    nc, n, k, _ = z.shape
-    return vae.decode(obs.reshape(nc * n, -1), z.reshape(nc * n, k, -1)).view(nc, n, k, -1)
-
-
-def _best_candidate_and_min(q_a, q_b, obs, actions) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """``_best_candidate`` plus the smallest Q over the candidates (for ``q_spread``)."""
-    q = _q_candidates(q_a, q_b, obs, actions)
-    value, index = q.max(-1)
-    return value, index, q.amin(-1)
-
-
-def _best_vae_candidate(q_a, q_b, vae: ConditionalVAE, obs, z) -> tuple[torch.Tensor, torch.Tensor]:
-    return _best_candidate(q_a, q_b, obs, _decode(vae, obs, z))
-
-
-# The compiled forms of the three candidate evaluations above: same results, computed
-# candidate-major (``StackedQNetwork.candidates``, ``ConditionalVAE.decode_candidates``), the form
-# inductor turns into one loop per evaluation vectorised across candidates.
-def _fused_q_candidates(q_a, q_b, obs, actions_t) -> torch.Tensor:
-    q = q_a.candidates(obs, actions_t)
-    return q if q_b is None else torch.minimum(q, q_b.candidates(obs, actions_t))
-
-
-def _fused_best_candidate_and_min(q_a, q_b, obs, actions):
-    q = _fused_q_candidates(q_a, q_b, obs, actions.transpose(-1, -2))
-    value, index = q.max(-1)
-    return value, index, q.amin(-1)
-
-
-def _fused_decode(vae: ConditionalVAE, obs, z):
-    nc, n, k, latent = z.shape
-    z_t = z.reshape(nc * n, k, latent).transpose(-1, -2)
-    return vae.decode_candidates(obs.reshape(nc * n, -1), z_t).view(nc, n, -1, k)
-
-
-def _fused_best_of(q_a, q_b, obs, actions_t):
-    return _fused_q_candidates(q_a, q_b, obs, actions_t).max(-1)
 
 
 class CBDPILoss(LossModule):
@@ -193,21 +128,7 @@ class CBDPILoss(LossModule):
         self.compiled = compile
         single_layer = [critics.q_a.advantage, vae.decoder]
         self.fused = compile and all(net.single_hidden_layer for net in single_layer)
-        if self.fused:
-            self._best_candidate_and_min = torch.compile(
-                _fused_best_candidate_and_min, dynamic=False, options=_COMPILE_OPTIONS
-            )
-            # two graphs: in one, inductor inlines the decoder into the Q loop and recomputes it
-            decode = torch.compile(_fused_decode, dynamic=False, options=_COMPILE_OPTIONS)
-            best_of = torch.compile(_fused_best_of, dynamic=False, options=_COMPILE_OPTIONS)
-
-            def best_vae_candidate(q_a, q_b, vae, obs, z):
-                return best_of(q_a, q_b, obs, decode(vae, obs, z))
-
-            self._best_vae_candidate = best_vae_candidate
-        else:  # eager, or deeper networks: chunks of the matmul form
-            self._best_candidate_and_min = self._chunked(_best_candidate_and_min)
-            self._best_vae_candidate = self._chunked(_best_vae_candidate)
+        self.candidates = CandidateEvaluator(self.fused, hidden=critics.q_a.advantage.w_state.shape[-1])
         self._set_in_keys()
 
     @property
@@ -228,33 +149,6 @@ class CBDPILoss(LossModule):
     def in_keys(self):
         return self._in_keys
 
-    def _chunked(self, best_fn):
-        """Eager version of ``best_fn`` that walks the candidates (last-but-one dim) in chunks.
-
-        ``best_fn`` returns ``(value, index)`` or ``(value, index, min)``; the chunks' results are
-        combined into those of one call on all candidates.
-        """
-
-        def run(*args):
-            candidates = args[-1]
-            nc, n, k, _ = candidates.shape
-            hidden = self.critics.q_a.advantage.w_state.shape[-1]
-            chunk = max(1, _EAGER_CHUNK_ELEMENTS // (nc * n * hidden))
-            best = None
-            for start in range(0, k, chunk):
-                out = best_fn(*args[:-1], candidates[:, :, start : start + chunk])
-                if best is None:
-                    best = list(out)
-                    continue
-                better = out[0] > best[0]
-                best[0] = torch.where(better, out[0], best[0])
-                best[1] = torch.where(better, out[1] + start, best[1])
-                if len(out) > 2:
-                    best[2] = torch.minimum(out[2], best[2])
-            return tuple(best)
-
-        return run
-
     # ----------------------------------------------------------------------------------- Eq. 3
     def vae_loss(self, obs: torch.Tensor, action: torch.Tensor, eps: torch.Tensor | None = None) -> TensorDict:
         """Eq. 3 on ``obs: [N, O], action: [N, A]``; ``eps`` is the reparameterisation noise."""
@@ -267,7 +161,7 @@ class CBDPILoss(LossModule):
     @torch.no_grad()
     def next_state_value(self, next_obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """V(s') = max_{a' = D(s', z)} min_l Q^l(s', a') with ``z: [Nc, N, K, latent]`` -> ``[Nc, N]``."""
-        value, _ = self._best_vae_candidate(self.critics.q_a, self.critics.q_b, self.vae, next_obs, z)
+        value, _ = self.candidates.best_decoded(self.critics.q_a, self.critics.q_b, self.vae, next_obs, z)
         return value
 
     @torch.no_grad()
@@ -318,7 +212,7 @@ class CBDPILoss(LossModule):
         critics use. Near rho, the sigmoid saturates and rho is too small for the rewards;
         near 0, the critics cannot tell actions apart yet (README, choice 9)."""
         q_b = self.critics.q_b if self.greedy_q == "min" else None
-        best, index, low = self._best_candidate_and_min(self.critics.q_a, q_b, obs, candidates)
+        best, index, low = self.candidates.best_and_min(self.critics.q_a, q_b, obs, candidates)
         greedy = candidates.gather(2, index[..., None, None].expand(*index.shape, 1, candidates.shape[-1]))
         return greedy.squeeze(2), best - low
 
@@ -354,29 +248,17 @@ class CBDPILoss(LossModule):
             "terminated": batch["next", keys.terminated].bool().reshape(batch.shape),
         }
 
-    def draw_noise(self, num_critics: int, batch_size: int, training_iterations: int = 1) -> dict:
-        """Every random draw of one update (Algorithm 1), so that a reference can replay it.
-
-        ``vae_z`` and ``stabilize_actions`` get a leading dim of ``training_iterations``
-        (N_t): each iteration recomputes Eq. 4 with fresh samples.
-        """
-        nc, n, t = num_critics, batch_size, training_iterations
-        return {
-            "vae_eps": torch.randn(n, self.vae.latent_dim, device=self.action_box.low.device),
-            "vae_z": self.vae.sample_latent(t, nc, n, self.num_vae_samples, candidate_major=True),
-            "stabilize_actions": self.action_box.sample(t, nc, n),
-            "greedy_candidates": self.action_box.sample(nc, n, self.num_greedy_samples, candidate_major=True),
-            "counter_examples": self.action_box.sample(nc, n),
-            "actor_order": torch.randperm(nc),
-        }
-
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Every loss term once on a ``[Nc, N]`` (or ``[N]``) batch: ``loss_vae`` (on critic 0's
-        batch), ``loss_critic`` (all critics, Eq. 4 targets) and ``loss_actor`` (Eq. 5 targets of
-        every critic's greedy actions, pooled). Targets are computed without gradient."""
+        """Diagnostics, the TorchRL way: every loss term once on a ``[Nc, N]`` (or ``[N]``) batch,
+        at the current parameters: ``loss_vae`` (critic 0's batch), ``loss_critic`` (all critics,
+        on Eq. 4 + 3.2.1 targets computed here without gradient) and ``loss_actor`` (Eq. 5 targets
+        of every critic's greedy actions, pooled). It is not a training step: Algorithm 1 swaps
+        Q^A and Q^B, fits each network for several steps on targets fixed before them, and fits
+        the actor critic by critic; that is ``CBDPIUpdater.update``, the one place that runs it.
+        Backpropagating this sum trains something else."""
         data = self.batch_tensors(tensordict)
         nc, n = data["obs"].shape[:2]
-        noise = self.draw_noise(nc, n)
+        noise = draw_noise(self, nc, n)
         out = self.vae_loss(data["obs"][0], data["action"][0], noise["vae_eps"])
         actions, targets = self.critic_targets(
             data["obs"],
@@ -399,3 +281,20 @@ class CBDPILoss(LossModule):
         )
         out["loss_actor"] = self.actor_loss(obs_flat, actor_actions, actor_targets)
         return out
+
+
+def draw_noise(loss: CBDPILoss, num_critics: int, batch_size: int, training_iterations: int = 1) -> dict:
+    """Every random draw of one update (Algorithm 1), so that a reference can replay it.
+
+    ``vae_z`` and ``stabilize_actions`` get a leading dim of ``training_iterations``
+    (N_t): each iteration recomputes Eq. 4 with fresh samples.
+    """
+    nc, n, t = num_critics, batch_size, training_iterations
+    return {
+        "vae_eps": torch.randn(n, loss.vae.latent_dim, device=loss.action_box.low.device),
+        "vae_z": loss.vae.sample_latent(t, nc, n, loss.num_vae_samples, candidate_major=True),
+        "stabilize_actions": loss.action_box.sample(t, nc, n),
+        "greedy_candidates": loss.action_box.sample(nc, n, loss.num_greedy_samples, candidate_major=True),
+        "counter_examples": loss.action_box.sample(nc, n),
+        "actor_order": torch.randperm(nc),
+    }

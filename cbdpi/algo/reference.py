@@ -59,7 +59,7 @@ def acceptance(p, s, a):
 
 def reference_update(loss: CBDPILoss, batch: TensorDictBase, noise: dict, steps: int = 10, lr: float = 1e-4):
     """One pass of Algorithm 1 on a ``[Nc, N]`` batch with the random draws of ``noise``
-    (``CBDPILoss.draw_noise``). Trains ``loss.vae`` in place; returns ``(a_slot, critics, actor,
+    (``cbdpi.algo.loss.draw_noise``). Trains ``loss.vae`` in place; returns ``(a_slot, critics, actor,
     eq4_targets)``: the new Q^A slot index, each critic's trained Q^A tensors, the trained actor
     tensors, and the Eq. 4 targets of the executed actions (``[Nc, N]``)."""
     rho, alpha, gamma, lam = loss.critics.q_a.rho, loss.alpha, loss.gamma, loss.actor_lambda

@@ -26,7 +26,7 @@ from tensordict import TensorDict, TensorDictBase
 from torch.profiler import record_function
 
 from cbdpi.algo.fit import make_fit
-from cbdpi.algo.loss import CBDPILoss, actor_mse, critic_mse, vae_elbo_loss
+from cbdpi.algo.loss import CBDPILoss, actor_mse, critic_mse, draw_noise, vae_elbo_loss
 from cbdpi.algo.vae import ConditionalVAE
 
 ACTOR_UPDATES = ("sequential", "batched")
@@ -98,7 +98,7 @@ class CBDPIUpdater:
         nc, n = obs.shape[:2]
         if noise is None:
             with record_function("cbdpi.noise"):
-                noise = loss.draw_noise(nc, n, self.training_iterations)
+                noise = draw_noise(loss, nc, n, self.training_iterations)
         metrics = {}
 
         # The shared VAE, trained by critic 0 only (3.1, "if i = 0").
