@@ -35,9 +35,17 @@ from cbdpi.builders import (
     resolve_device,
     tune_malloc,
 )
-from cbdpi.checkpoint import load_checkpoint, rewind_csv_logs, rng_state, save_checkpoint, set_rng_state
+from cbdpi.checkpoint import (
+    finished_error,
+    load_checkpoint,
+    rewind_csv_logs,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+from cbdpi.config import discard_new_directories
 from cbdpi.env_state import env_state, restore_env, restore_rng_only
-from cbdpi.errors import ConfigError, resume_config, validate_config
+from cbdpi.errors import ConfigError, check_command_line, resume_config, validate_config
 from cbdpi.evaluation import evaluate
 from cbdpi.guard import NonFiniteGuard
 from cbdpi.schedule import NonFiniteLossError
@@ -104,10 +112,7 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
             shutil.rmtree(os.path.join(run_dir, "replay_buffer"), ignore_errors=True)
         saved = load_checkpoint(run_dir, replay_buffer)
         if saved["frames"] >= cfg.collector.total_frames:
-            raise ConfigError(
-                f"resume={run_dir!r}: this run already finished ({saved['frames']} of "
-                f"{cfg.collector.total_frames} frames); pass collector.total_frames=<more> to extend it"
-            )
+            raise finished_error(run_dir, saved["frames"], cfg.collector.total_frames)
         loss.load_state_dict(saved["loss"])
         updater.load_state_dict(saved["updater"])
         progress.update(saved["progress"])
@@ -268,6 +273,9 @@ def _restore_envs(collector, env, eval_env, saved: dict) -> None:
         restore_rng_only(eval_env, saved["eval_env"])
 
 
+CONFIG_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "conf")
+
+
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
@@ -282,6 +290,8 @@ def main(cfg: DictConfig) -> float:
                 cfg.logger.wandb.group = hydra_cfg.sweep.dir  # jobs of one sweep, grouped in wandb
         summary = train(cfg, run_dir, resume=resuming)
     except (ConfigError, NonFiniteLossError) as err:
+        if isinstance(err, ConfigError):  # found while building (the env, memory): leave no directory
+            discard_new_directories(hydra_cfg.runtime.output_dir, f"{hydra_cfg.job.name}.log")
         print(f"cbdpi: error: {err}", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:
@@ -290,4 +300,9 @@ def main(cfg: DictConfig) -> float:
 
 
 if __name__ == "__main__":
+    try:  # what can be checked without building anything, before Hydra creates a directory
+        check_command_line(sys.argv[1:], CONFIG_DIR)
+    except ConfigError as err:
+        print(f"cbdpi: error: {err}", file=sys.stderr)
+        sys.exit(2)
     main()

@@ -92,12 +92,34 @@ def latest_checkpoint(run_dir: str) -> str | None:
     return folder if os.path.isdir(folder) else None
 
 
+def no_checkpoint_error(run_dir: str) -> ConfigError:
+    return ConfigError(f"resume={run_dir!r}: no checkpoint there (expected {CHECKPOINT_DIR}/{LATEST})")
+
+
+def finished_error(run_dir: str, frames: int, total_frames: int) -> ConfigError:
+    return ConfigError(
+        f"resume={run_dir!r}: this run already finished ({frames} of {total_frames} frames); "
+        "pass collector.total_frames=<more> to extend it"
+    )
+
+
+def check_resumable(run_dir: str, total_frames: int) -> None:
+    """What resuming needs that is cheap to check before anything is built: a checkpoint (its
+    folder is named after its frame count) and frames left to run."""
+    folder = latest_checkpoint(run_dir)
+    if folder is None:
+        raise no_checkpoint_error(run_dir)
+    frames = os.path.basename(folder).split("_")[0]
+    if frames.isdigit() and int(frames) >= total_frames:
+        raise finished_error(run_dir, int(frames), total_frames)
+
+
 def load_checkpoint(run_dir: str, replay_buffer=None) -> dict:
     """The state of a run's newest checkpoint (and its replay buffer loaded into
     ``replay_buffer``); a ``ConfigError`` naming ``resume`` where there is none or it is unreadable."""
     folder = latest_checkpoint(run_dir)
     if folder is None:
-        raise ConfigError(f"resume={run_dir!r}: no checkpoint there (expected {CHECKPOINT_DIR}/{LATEST})")
+        raise no_checkpoint_error(run_dir)
     try:
         state = torch.load(os.path.join(folder, STATE_FILE), map_location="cpu", weights_only=False)
         if replay_buffer is not None and os.path.isdir(os.path.join(folder, BUFFER_DIR)):

@@ -29,6 +29,7 @@ from cbdpi.loss import CBDPILoss, actor_mse, critic_mse, vae_elbo_loss
 from cbdpi.vae import ConditionalVAE
 
 ACTOR_UPDATES = ("sequential", "batched")
+PRECISIONS = ("fp32", "bf16")  # the top-level setting precision
 
 
 class NonFiniteLossError(RuntimeError):

@@ -1,6 +1,7 @@
 # Continuous BDPI. Defaults = the paper's BipedalWalker-v3 hyper-parameters (section 4.2);
 # each env file under conf/env/ may override some of them for its env (see the README).
 defaults:
+  - base_config             # the schema (cbdpi/config.py): every setting's type, checked while composing
   - _self_
   - env: BipedalWalker-v3   # after _self_: an env file overrides the defaults below
   - algo: cbdpi             # cbdpi | sac (the baseline); last, so it sets its own buffer/batch
@@ -10,6 +11,7 @@ seed: 0
 compile: true          # torch.compile the candidate evaluations and the training losses
 threads: null          # torch intra-op threads (null: torch's default, one per core)
 device: auto           # auto (cuda if there is a GPU) | cpu | cuda | cuda:N
+precision: fp32        # fp32 | bf16
 resume: null           # a run directory: continue that run from its last checkpoint
 
 env:                   # the env file (conf/env/) gives name/constructor/kwargs
@@ -82,12 +84,25 @@ logger:
 
 eval:
   interval: 10_000       # frames between deterministic evaluations (0: never)
-  episodes: 5
+  episodes: 10
 
 checkpoint:
   interval: 50_000       # frames between checkpoints (0: only at the end and on SIGINT/SIGTERM)
 
+sac:                     # the Soft Actor-Critic baseline (algo=sac, cbdpi/sac.py); cbdpi ignores it
+  hidden: [256, 256]     # actor and each critic: 2 hidden layers of 256 (4.2), ReLU
+  lr: 1.0e-4             # Adam, one per actor / critics / entropy coefficient
+  gamma: 0.99
+  tau: 0.005             # SoftUpdate (Polyak) rate of the target critics
+  init_alpha: 1.0        # initial entropy coefficient, then tuned towards target_entropy
+  target_entropy: auto   # auto: -dim(A); or a number
+  num_qvalue_nets: 2     # clipped double-Q
+  scale_lb: 0.1          # lower bound of the policy std (TorchRL sota-implementations/sac)
+
 hydra:
+  callbacks:
+    note_new_directories:  # so that a run rejected at start removes the directories Hydra made for it
+      _target_: cbdpi.config.NoteNewDirectories
   run:  # a resumed run continues in its own directory (train.py's resolvers)
     dir: ${run_dir:${resume},outputs/${env.name}/${now:%Y-%m-%d_%H-%M-%S}}
   output_subdir: ${hydra_subdir:${resume},${now:%Y-%m-%d_%H-%M-%S}}

@@ -1,5 +1,6 @@
 """Bad input gets one clear line naming the setting; the README's error table is these cases."""
 
+import os
 from pathlib import Path
 
 import pytest
@@ -8,12 +9,12 @@ from omegaconf import OmegaConf
 from torchrl.envs import GymEnv, Transform, TransformedEnv
 
 from cbdpi.checkpoint import CHECKPOINT_DIR, LATEST, latest_checkpoint
-from cbdpi.errors import ConfigError, resume_config
+from cbdpi.errors import ConfigError, check_command_line, resume_config, validate_config
 from cbdpi.guard import NonFiniteGuard
 from cbdpi.schedule import NonFiniteLossError
-from conftest import ROOT, compose_config
+from conftest import ROOT, compose_config, run_train
 from conftest import TINY as TINY_RUN
-from train import train
+from train import CONFIG_DIR, train
 
 # Pendulum, no evaluation, no logger: the errors come from building the run, not from running it
 TINY = ["env=Pendulum-v1", *TINY_RUN, "eval.interval=0", "logger.backend=none"]
@@ -33,10 +34,12 @@ BAD_CONFIGS = [
     ),
     ("collector.total_frames=-5", "collector.total_frames=-5: must be >= 1"),
     ("loss.alpha=1.5", "loss.alpha=1.5: the critic learning rate of Eq. 4 must be in (0, 1]"),
-    ("loss.actor_lambda=0", "loss.actor_lambda=0: lambda of Eq. 5 must be in (0, 1]"),
-    ("loss.rho=0", "loss.rho=0: the advantage range of the dueling head must be > 0"),
-    ("replay_buffer.batch_size=big", "replay_buffer.batch_size='big': must be a number"),
+    ("loss.actor_lambda=0", "loss.actor_lambda=0.0: lambda of Eq. 5 must be in (0, 1]"),
+    ("loss.rho=0", "loss.rho=0.0: the advantage range of the dueling head must be > 0"),
     ("loss.greedy_q=max", "loss.greedy_q='max': must be one of ('min', 'q_a')"),
+    ("seed=-1", "seed=-1: must be in [0, 2**32)"),
+    ("env.max_episode_steps=0", "env.max_episode_steps=0: must be null (the env's own limit) or >= 1"),
+    ("precision=fp16", "precision='fp16': must be one of ('fp32', 'bf16')"),
     ("logger.backend=mlflow", "logger.backend='mlflow': must be one of ('csv', 'wandb', 'tensorboard', 'none')"),
     (
         "replay_buffer.capacity=1000000000000",
@@ -57,6 +60,19 @@ if not torch.cuda.is_available():
     BAD_CONFIGS.append(("device=cuda", "device='cuda': CUDA is not available on this machine (use device=cpu or auto)"))
 
 
+# Values of the wrong type: OmegaConf rejects them against the schema while composing, before
+# train.py's Hydra app starts (check_command_line); "no" is not a bool there, only true/false are.
+TYPE_ERRORS = [
+    ("loss.num_greedy_samples=1.5", "loss.num_greedy_samples=1.5: must be an integer"),
+    ("replay_buffer.batch_size=big", "replay_buffer.batch_size='big': must be an integer"),
+    ("compile=no", "compile='no': must be true or false"),
+    ("threads=1.5", "threads=1.5: must be null or an integer"),
+    ("network.critic_hidden=[a]", "network.critic_hidden=['a']: must be a list of integers"),
+    ("sac.target_entropy=high", "sac.target_entropy='high': must be \"auto\" or a number"),
+    ("loss.nosuch=1", "loss.nosuch=1: no such setting"),
+]
+
+
 @pytest.mark.parametrize("override, message", BAD_CONFIGS, ids=[o for o, _ in BAD_CONFIGS])
 def test_bad_config_is_a_clear_error(tmp_path, override, message):
     cfg = compose_config([*TINY, override])
@@ -65,11 +81,81 @@ def test_bad_config_is_a_clear_error(tmp_path, override, message):
     assert str(err.value).startswith(message) and "\n" not in str(err.value)
 
 
+@pytest.mark.parametrize("override, message", TYPE_ERRORS, ids=[o for o, _ in TYPE_ERRORS])
+def test_a_value_of_the_wrong_type_is_a_clear_error(override, message):
+    with pytest.raises(ConfigError) as err:
+        check_command_line([*TINY, override], CONFIG_DIR)
+    assert str(err.value).startswith(message) and "\n" not in str(err.value)
+
+
+def test_the_schema_types_every_setting_and_the_command_line_check_accepts_good_ones():
+    check_command_line(TINY, CONFIG_DIR)  # no error
+    check_command_line(["-m", *TINY, "critics=1,2", "compile=true,false"], CONFIG_DIR)
+    with pytest.raises(ConfigError, match=r"^critics=0: needs at least 1 critic$"):
+        check_command_line(["-m", *TINY, "critics=1,0"], CONFIG_DIR)  # every job of a sweep
+    for algo in ("cbdpi", "sac"):
+        cfg = compose_config([f"algo={algo}"])
+        assert OmegaConf.missing_keys(cfg) == set()  # conf/ gives every setting of the schema a value
+        assert OmegaConf.get_type(cfg.loss).__name__ == "LossConfig" and isinstance(cfg.compile, bool)
+    assert compose_config(["loss.alpha=1"]).loss.alpha == 1.0  # an int is a fine float
+    no_name = compose_config()
+    no_name.env.name = "???"  # OmegaConf's MISSING: an env file that forgot it
+    with pytest.raises(ConfigError, match=r"^env.name='\?\?\?': must be set$"):
+        validate_config(no_name)
+    plain = OmegaConf.to_container(compose_config(TINY))  # untyped: validate_config types it
+    plain["critics"] = "many"
+    with pytest.raises(ConfigError, match=r"^critics='many': must be an integer$"):
+        validate_config(plain)
+
+
+# Rejected on the command line: one line, exit code 2, and nothing created in the working
+# directory (Hydra would make outputs/<env>/<date>/, or resume=<dir>/.hydra/, before the app runs).
+COMMAND_LINE_ERRORS = [
+    ("seed=-1", "seed=-1: must be in [0, 2**32)"),
+    ("loss.num_greedy_samples=1.5", "loss.num_greedy_samples=1.5: must be an integer"),
+    ("env.max_episode_steps=0", "env.max_episode_steps=0: must be null (the env's own limit) or >= 1"),
+    ("compile=no", "compile='no': must be true or false"),
+    ("resume=no/such/dir", "resume='no/such/dir': no such directory"),
+    # found only once the env is built, after Hydra made the run directory: removed again
+    (
+        "env.name=CartPole-v1",
+        "env.name='CartPole-v1': the action space is OneHot (discrete); Continuous BDPI needs a bounded "
+        "continuous (Box) action space",
+    ),
+]
+
+
+@pytest.mark.parametrize("override, message", COMMAND_LINE_ERRORS, ids=[o for o, _ in COMMAND_LINE_ERRORS])
+def test_a_rejected_command_line_leaves_no_directory(tmp_path, override, message):
+    (tmp_path / "notes.txt").write_text("the user's own file")
+    before = sorted(os.walk(tmp_path))
+    result = run_train(["env=Pendulum-v1", *TINY, override], tmp_path, timeout=180)
+    assert result.returncode == 2, result.stderr[-3000:]
+    assert result.stderr.strip().splitlines()[-1] == f"cbdpi: error: {message}"
+    assert "Traceback" not in result.stderr
+    assert sorted(os.walk(tmp_path)) == before
+
+
 def _finished_run(tmp_path) -> Path:
     run_dir = tmp_path / "run"
     run_dir.mkdir()
     train(compose_config(TINY), str(run_dir))
     return run_dir
+
+
+def test_a_rejected_resume_leaves_the_run_as_it_was(tmp_path):
+    run_dir = _finished_run(tmp_path)
+    (run_dir / "train.log").touch()  # as a run started by train.py has
+    before = sorted(os.walk(run_dir))
+    result = run_train([f"resume={run_dir}"], tmp_path, timeout=180)  # finished: found before Hydra starts
+    assert result.returncode == 2 and "this run already finished" in result.stderr.strip().splitlines()[-1]
+    assert sorted(os.walk(run_dir)) == before
+    state = Path(latest_checkpoint(str(run_dir))) / "state.pt"
+    state.write_bytes(state.read_bytes()[:100])  # unreadable: found while building, after Hydra started
+    before = sorted(os.walk(run_dir))
+    result = run_train([f"resume={run_dir}", "collector.total_frames=100"], tmp_path, timeout=180)
+    assert result.returncode == 2 and "is unreadable" in result.stderr.strip().splitlines()[-1]
+    assert sorted(os.walk(run_dir)) == before  # no .hydra/resume-<date>/ left behind
 
 
 def test_resume_errors(tmp_path, monkeypatch):
@@ -142,7 +228,7 @@ def test_a_non_finite_parameter_is_named():
 def test_readme_error_table_lists_these_errors():
     readme = (ROOT / "README.md").read_text()
     rows = [line for line in readme.splitlines() if line.startswith("| `")]
-    for override, message in BAD_CONFIGS:
+    for override, message in BAD_CONFIGS + TYPE_ERRORS + COMMAND_LINE_ERRORS:
         if override == "device=cuda":
             continue
         assert any(f"`{override}`" in row and message.split(": ", 1)[1][:40] in row for row in rows), override

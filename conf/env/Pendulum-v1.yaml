@@ -18,6 +18,6 @@ loss:
   rho: 40.0
 eval:
   interval: 1000
-  episodes: 5
+  episodes: 10
 checkpoint:
   interval: 0
