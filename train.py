@@ -7,6 +7,7 @@ Wires the builders of ``cbdpi.builders`` together; the algorithm lives in ``cbdp
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import random
@@ -24,6 +25,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from tqdm import tqdm
+from tqdm.contrib.logging import logging_redirect_tqdm
 
 from cbdpi.builders import (
     make_agent,
@@ -48,7 +50,10 @@ from cbdpi.env_state import env_state, restore_env, restore_rng_only
 from cbdpi.errors import ConfigError, check_command_line, resume_config, validate_config
 from cbdpi.evaluation import evaluate
 from cbdpi.guard import NonFiniteGuard
+from cbdpi.progress import ProgressLog
 from cbdpi.schedule import NonFiniteLossError
+
+log = logging.getLogger("cbdpi")
 
 # hydra.run.dir of a resumed run is the run's own directory (conf/config.yaml), and Hydra's
 # bookkeeping of the resume goes to .hydra/resume-<time>, so the original .hydra/ stays intact.
@@ -126,6 +131,20 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
     if saved is not None:
         set_rng_state(saved["rng"])  # last: building everything above drew random numbers
     OmegaConf.save(cfg, os.path.join(run_dir, "config.yaml"), resolve=True)
+    compiled = bool(getattr(loss, "compiled", False))
+    log.info(
+        "%s %s: env %s, algo %s, %s, device %s, precision %s, compile %s, frames %d/%d",
+        "resuming" if resume else "starting",
+        run_dir,
+        cfg.env.name,
+        cfg.algo,
+        f"{cfg.sac.num_qvalue_nets} Q-networks" if cfg.algo == "sac" else f"{cfg.critics} critics",
+        device,
+        cfg.precision,
+        "on" if compiled else "off",
+        progress["frames"],
+        cfg.collector.total_frames,
+    )
 
     saved_at_frame = None  # the frame of the newest checkpoint this process wrote
 
@@ -150,8 +169,9 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
     frames, first_frames, interrupted, failure = progress["frames"], progress["frames"], False, None
     start, seconds_before = time.perf_counter(), progress["seconds"]
     pbar = tqdm(total=cfg.collector.total_frames, initial=frames, desc="frames", dynamic_ncols=True, disable=None)
+    lines = ProgressLog(cfg.collector.total_frames, frames, cfg.logger.log_interval, seconds_before)
     try:
-        with stop:
+        with stop, logging_redirect_tqdm():  # log lines print above the bar, not through it
             for data in collector:
                 data = data.reshape(-1)
                 replay_buffer.extend(data)
@@ -166,10 +186,12 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
                     metrics["train/episode_return"] = progress["last_return"]
                 learning = frames >= cfg.collector.init_random_frames and len(replay_buffer) >= updater.batch_size
                 if learning:
+                    lines.first_update_starts(frames, compiled)
                     for _ in range(cfg.schedule.updates_per_batch):
                         guard.remember({"loss": loss.state_dict(), "updater": updater.state_dict(), "rng": rng_state()})
                         update_metrics = updater.update(updater.sample(replay_buffer))
                         guard.check(loss, updater.num_updates)
+                    lines.first_update_ends()
                     if cfg.collector.num_collectors > 1:
                         collector.update_policy_weights_()
                 elapsed = time.perf_counter() - start
@@ -198,6 +220,7 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
                     sps=f"{(frames - first_frames) / elapsed:.2f}",
                     ups=f"{updater.num_updates / (seconds_before + elapsed):.2f}",
                 )
+                lines.step(frames, updater.num_updates, progress["last_return"], progress["last_eval"])
                 if stop.signal is not None:
                     interrupted = True
                     print(f"cbdpi: interrupted at frame {frames}: saving a checkpoint", file=sys.stderr)
@@ -247,6 +270,21 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
     with open(os.path.join(run_dir, "summary.json"), "w") as f:
         json.dump(summary, f)
     _close(logger)
+    if interrupted:
+        log.info(
+            "stopped by %s at frame %d with a checkpoint; continue with: python train.py resume=%s",
+            signal.Signals(stop.signal).name,
+            frames,
+            run_dir,
+        )
+    else:
+        log.info(
+            "finished: %d frames, %d updates, %.0f s; last evaluation return %.1f",
+            frames,
+            updater.num_updates,
+            progress["seconds"],
+            last_eval,
+        )
     return summary
 
 

@@ -2,12 +2,13 @@
 
 import json
 import os
+import re
 import subprocess
 
 import pytest
 from omegaconf import OmegaConf
 
-from cbdpi.builders import check_action_spec
+from cbdpi.builders import check_action_spec, compile_available
 from cbdpi.checkpoint import latest_checkpoint
 from cbdpi.errors import ConfigError
 from conftest import ROOT, TINY, compose_config, run_train, train_command, train_env
@@ -98,6 +99,39 @@ def test_sigterm_stops_the_run_with_a_checkpoint(tmp_path):
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["interrupted"] and 40 <= summary["frames"] < 100000
     assert latest_checkpoint(str(run_dir)).endswith(f"{summary['frames']:09d}")  # saved on SIGTERM
+
+
+def test_progress_goes_to_train_log_without_a_terminal(tmp_path):
+    run_dir = tmp_path / "run"
+    output = tmp_path / "output.txt"
+    with open(output, "w") as out:  # stdout and stderr to a file: no terminal, so no progress bar
+        result = subprocess.run(
+            train_command("env=Pendulum-v1", *TINY, "compile=true", f"hydra.run.dir={run_dir}"),
+            cwd=tmp_path,
+            env=train_env(),
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            timeout=300,
+        )
+    assert result.returncode == 0, output.read_text()[-3000:]
+    lines = (run_dir / "train.log").read_text().splitlines()
+    assert f"starting {run_dir}: env Pendulum-v1, algo cbdpi, 2 critics, device cpu, precision fp32" in lines[0]
+    if compile_available():  # the compile lines, with the seconds the first update took
+        assert any("first update at frame 20: compiling (torch.compile" in line for line in lines)
+    done = [line for line in lines if "first update done in" in line]
+    assert len(done) == 1 and float(done[0].split(" in ")[1].split(" s")[0]) > 0
+    progress = [line.split(" - ", 1)[1] for line in lines if "[INFO] - frame " in line]
+    assert [p.split(" ")[1] for p in progress] == ["10/60", "20/60", "30/60", "40/60", "50/60", "60/60"]
+    for text in progress:  # frames, env steps/s, updates/s, last returns, ETA
+        assert re.fullmatch(
+            r"frame \d+/60 \(\d+%\) \| [\d.]+ env steps/s \| [\d.]+ updates/s \| train return (n/a|-?[\d.]+) "
+            r"\| eval return (n/a|-?[\d.]+) \| ETA \d+:\d\d:\d\d",
+            text,
+        ), text
+    assert "eval return n/a" in progress[0] and "eval return n/a" not in progress[-1]  # evaluated at 30
+    assert "finished: 60 frames, 41 updates" in lines[-1]
+    printed = output.read_text()
+    assert "\r" not in printed and "first update done in" in printed  # no bar; the log lines on stdout
 
 
 def test_compile_falls_back_to_eager_without_a_cpp_compiler(monkeypatch, capsys):
