@@ -55,6 +55,11 @@ from cbdpi.schedule import NonFiniteLossError
 
 log = logging.getLogger("cbdpi")
 
+# Exit status of a run stopped by a signal after it saved a clean checkpoint: EX_TEMPFAIL of
+# sysexits.h ("temporary failure, try again": resume it). 0 means finished, 2 a configuration
+# error, 130 stopped at once by a second signal without a new checkpoint.
+EXIT_STOPPED = 75
+
 # hydra.run.dir of a resumed run is the run's own directory (conf/config.yaml), and Hydra's
 # bookkeeping of the resume goes to .hydra/resume-<time>, so the original .hydra/ stays intact.
 OmegaConf.register_new_resolver("run_dir", lambda resume, fresh: fresh if resume is None else resume, replace=True)
@@ -64,9 +69,12 @@ OmegaConf.register_new_resolver(
 
 
 class StopRequest:
-    """Ctrl-C (SIGINT) or SIGTERM (``kill``, a cluster's time limit) asks the run to stop: it
-    finishes the env step and update under way, saves a checkpoint, then exits, so a checkpoint
-    never holds half an update. A second signal stops at once (the last checkpoint is kept)."""
+    """Ctrl-C (SIGINT), SIGTERM (``kill``, a cluster's time limit) or SIGUSR2 (what SLURM sends
+    submitit jobs ahead of their time limit) asks the run to stop: it finishes the env step and
+    update under way, saves a checkpoint, then exits with ``EXIT_STOPPED``, so a checkpoint never
+    holds half an update. A second signal stops at once (the last checkpoint is kept)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGUSR2)
 
     def __init__(self):
         self.signal = None
@@ -79,7 +87,7 @@ class StopRequest:
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():  # signals reach the main thread only
-            for sig in (signal.SIGINT, signal.SIGTERM):
+            for sig in self.SIGNALS:
                 self._previous[sig] = signal.signal(sig, self)
         return self
 
@@ -272,9 +280,10 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
     _close(logger)
     if interrupted:
         log.info(
-            "stopped by %s at frame %d with a checkpoint; continue with: python train.py resume=%s",
+            "stopped by %s at frame %d with a checkpoint (exit status %d); continue with: python train.py resume=%s",
             signal.Signals(stop.signal).name,
             frames,
+            EXIT_STOPPED,
             run_dir,
         )
     else:
@@ -334,6 +343,8 @@ def main(cfg: DictConfig) -> float:
         sys.exit(2)
     except KeyboardInterrupt:
         sys.exit(130)
+    if summary["interrupted"]:
+        sys.exit(EXIT_STOPPED)
     return summary["last_eval_return"]  # the value a Hydra sweeper would optimise
 
 

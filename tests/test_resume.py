@@ -14,7 +14,7 @@ from tensordict import TensorDict
 from cbdpi.checkpoint import latest_checkpoint, rewind_csv_logs, save_checkpoint
 from cbdpi.env_state import EpisodeReplay
 from conftest import compose_config, run_train, train_command, train_env
-from train import train
+from train import EXIT_STOPPED, train
 
 # Pendulum episodes are 200 steps: checkpoints at 120, 240, ... fall mid-episode, so a resume must
 # restore a running simulator, not just start a new episode.
@@ -108,8 +108,8 @@ def test_stop_then_resume_equals_straight_run(straight_run, tmp_path, stop_signa
     assert killed_at < 600  # it really stopped mid-run
     if stop_signal == signal.SIGKILL:
         assert not (run_dir / "summary.json").exists()
-    else:  # SIGTERM: finish the step under way, checkpoint there, exit cleanly
-        assert process.returncode == 0 and b"interrupted at frame" in stderr, stderr[-2000:]
+    else:  # SIGTERM: finish the step under way, checkpoint there, exit 75 ("stopped, resume me")
+        assert process.returncode == EXIT_STOPPED and b"interrupted at frame" in stderr, stderr[-2000:]
         assert json.loads((run_dir / "summary.json").read_text())["frames"] == killed_at
 
     result = _run([f"resume={run_dir}"], tmp_path)

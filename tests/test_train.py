@@ -12,6 +12,7 @@ from cbdpi.builders import check_action_spec, compile_available
 from cbdpi.checkpoint import latest_checkpoint
 from cbdpi.errors import ConfigError
 from conftest import ROOT, TINY, compose_config, run_train, train_command, train_env
+from train import EXIT_STOPPED, StopRequest
 
 
 def test_bipedal_walker_csv_run_end_to_end(tmp_path):
@@ -75,7 +76,7 @@ def test_errors_are_one_line_on_the_command_line(tmp_path):
     assert "Traceback" not in result.stderr
 
 
-def test_sigterm_stops_the_run_with_a_checkpoint(tmp_path):
+def test_sigterm_stops_the_run_with_a_checkpoint_and_exit_status_75(tmp_path):
     import signal
     import time
 
@@ -94,11 +95,24 @@ def test_sigterm_stops_the_run_with_a_checkpoint(tmp_path):
         time.sleep(0.5)  # the first periodic checkpoint (frame 40) shows the loop is running
     proc.send_signal(signal.SIGTERM)
     _, stderr = proc.communicate(timeout=120)
-    assert proc.returncode == 0, stderr[-2000:]
+    assert proc.returncode == EXIT_STOPPED == 75, stderr[-2000:]
     assert "cbdpi: interrupted at frame" in stderr
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["interrupted"] and 40 <= summary["frames"] < 100000
     assert latest_checkpoint(str(run_dir)).endswith(f"{summary['frames']:09d}")  # saved on SIGTERM
+    last_line = (run_dir / "train.log").read_text().strip().splitlines()[-1]
+    assert f"stopped by SIGTERM at frame {summary['frames']} with a checkpoint (exit status 75)" in last_line
+    assert f"resume={run_dir}" in last_line
+
+
+def test_sigusr2_asks_the_run_to_stop_like_sigterm():
+    import signal
+
+    before = signal.getsignal(signal.SIGUSR2)
+    with StopRequest() as stop:  # SLURM's warning to a submitit job ahead of its time limit
+        signal.raise_signal(signal.SIGUSR2)
+        assert stop.signal == signal.SIGUSR2
+    assert signal.getsignal(signal.SIGUSR2) is before  # given back after training
 
 
 def test_progress_goes_to_train_log_without_a_terminal(tmp_path):
