@@ -7,6 +7,7 @@ Wires the builders of ``cbdpi.builders`` together; the algorithm lives in ``cbdp
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import random
@@ -24,6 +25,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from tqdm import tqdm
+from tqdm.contrib.logging import logging_redirect_tqdm
 
 from cbdpi.algo.updater import NonFiniteLossError
 from cbdpi.builders import (
@@ -36,11 +38,27 @@ from cbdpi.builders import (
     resolve_device,
     tune_malloc,
 )
-from cbdpi.checkpoint import load_checkpoint, rewind_csv_logs, rng_state, save_checkpoint, set_rng_state
+from cbdpi.checkpoint import (
+    finished_error,
+    load_checkpoint,
+    rewind_csv_logs,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+from cbdpi.config import discard_new_directories
 from cbdpi.env_state import env_state, restore_env, restore_rng_only
-from cbdpi.errors import ConfigError, resume_config, validate_config
+from cbdpi.errors import ConfigError, check_command_line, resume_config, validate_config
 from cbdpi.evaluation import evaluate
 from cbdpi.guard import NonFiniteGuard
+from cbdpi.progress import ProgressLog
+
+log = logging.getLogger("cbdpi")
+
+# Exit status of a run stopped by a signal after it saved a clean checkpoint: EX_TEMPFAIL of
+# sysexits.h ("temporary failure, try again": resume it). 0 means finished, 2 a configuration
+# error, 130 stopped at once by a second signal without a new checkpoint.
+EXIT_STOPPED = 75
 
 # hydra.run.dir of a resumed run is the run's own directory (conf/config.yaml), and Hydra's
 # bookkeeping of the resume goes to .hydra/resume-<time>, so the original .hydra/ stays intact.
@@ -56,9 +74,12 @@ EVAL_SEED_OFFSET = 10_000
 
 
 class StopRequest:
-    """Ctrl-C (SIGINT) or SIGTERM (``kill``, a cluster's time limit) asks the run to stop: it
-    finishes the env step and update under way, saves a checkpoint, then exits, so a checkpoint
-    never holds half an update. A second signal stops at once (the last checkpoint is kept)."""
+    """Ctrl-C (SIGINT), SIGTERM (``kill``, a cluster's time limit) or SIGUSR2 (what SLURM sends
+    submitit jobs ahead of their time limit) asks the run to stop: it finishes the env step and
+    update under way, saves a checkpoint, then exits with ``EXIT_STOPPED``, so a checkpoint never
+    holds half an update. A second signal stops at once (the last checkpoint is kept)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGUSR2)
 
     def __init__(self):
         self.signal = None
@@ -71,7 +92,7 @@ class StopRequest:
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():  # signals reach the main thread only
-            for sig in (signal.SIGINT, signal.SIGTERM):
+            for sig in self.SIGNALS:
                 self._previous[sig] = signal.signal(sig, self)
         return self
 
@@ -109,10 +130,7 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
             shutil.rmtree(os.path.join(run_dir, "replay_buffer"), ignore_errors=True)
         saved = load_checkpoint(run_dir, replay_buffer)
         if saved["frames"] >= cfg.collector.total_frames:
-            raise ConfigError(
-                f"resume={run_dir!r}: this run already finished ({saved['frames']} of "
-                f"{cfg.collector.total_frames} frames); pass collector.total_frames=<more> to extend it"
-            )
+            raise finished_error(run_dir, saved["frames"], cfg.collector.total_frames)
         loss.load_state_dict(saved["loss"])
         updater.load_state_dict(saved["updater"])
         progress.update(saved["progress"])
@@ -126,6 +144,20 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
     if saved is not None:
         set_rng_state(saved["rng"])  # last: building everything above drew random numbers
     OmegaConf.save(cfg, os.path.join(run_dir, "config.yaml"), resolve=True)
+    compiled = bool(getattr(loss, "compiled", False))
+    log.info(
+        "%s %s: env %s, algo %s, %s, device %s, precision %s, compile %s, frames %d/%d",
+        "resuming" if resume else "starting",
+        run_dir,
+        cfg.env.name,
+        cfg.algo,
+        f"{cfg.sac.num_qvalue_nets} Q-networks" if cfg.algo == "sac" else f"{cfg.critics} critics",
+        device,
+        cfg.precision,
+        "on" if compiled else "off",
+        progress["frames"],
+        cfg.collector.total_frames,
+    )
 
     saved_at_frame = None  # the frame of the newest checkpoint this process wrote
 
@@ -150,8 +182,9 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
     frames, first_frames, interrupted, failure = progress["frames"], progress["frames"], False, None
     start, seconds_before = time.perf_counter(), progress["seconds"]
     pbar = tqdm(total=cfg.collector.total_frames, initial=frames, desc="frames", dynamic_ncols=True, disable=None)
+    lines = ProgressLog(cfg.collector.total_frames, frames, cfg.logger.log_interval, seconds_before)
     try:
-        with stop:
+        with stop, logging_redirect_tqdm():  # log lines print above the bar, not through it
             for data in collector:
                 data = data.reshape(-1)
                 replay_buffer.extend(data)
@@ -166,10 +199,12 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
                     metrics["train/episode_return"] = progress["last_return"]
                 learning = frames >= cfg.collector.init_random_frames and len(replay_buffer) >= updater.batch_size
                 if learning:
+                    lines.first_update_starts(frames, compiled)
                     for _ in range(cfg.schedule.updates_per_batch):
                         guard.remember({"loss": loss.state_dict(), "updater": updater.state_dict(), "rng": rng_state()})
                         update_metrics = updater.update(updater.sample(replay_buffer))
                         guard.check(loss, updater.num_updates)
+                    lines.first_update_ends()
                     if cfg.collector.num_collectors > 1:
                         collector.update_policy_weights_()
                 elapsed = time.perf_counter() - start
@@ -198,6 +233,7 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
                     sps=f"{(frames - first_frames) / elapsed:.2f}",
                     ups=f"{updater.num_updates / (seconds_before + elapsed):.2f}",
                 )
+                lines.step(frames, updater.num_updates, progress["last_return"], progress["last_eval"])
                 if stop.signal is not None:
                     interrupted = True
                     print(f"cbdpi: interrupted at frame {frames}: saving a checkpoint", file=sys.stderr)
@@ -247,6 +283,22 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
     with open(os.path.join(run_dir, "summary.json"), "w") as f:
         json.dump(summary, f)
     _close(logger)
+    if interrupted:
+        log.info(
+            "stopped by %s at frame %d with a checkpoint (exit status %d); continue with: python train.py resume=%s",
+            signal.Signals(stop.signal).name,
+            frames,
+            EXIT_STOPPED,
+            run_dir,
+        )
+    else:
+        log.info(
+            "finished: %d frames, %d updates, %.0f s; last evaluation return %.1f",
+            frames,
+            updater.num_updates,
+            progress["seconds"],
+            last_eval,
+        )
     return summary
 
 
@@ -270,6 +322,9 @@ def _restore_envs(collector, env, eval_env, saved: dict) -> None:
         restore_rng_only(eval_env, saved["eval_env"])
 
 
+CONFIG_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "conf")
+
+
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
@@ -284,12 +339,21 @@ def main(cfg: DictConfig) -> float:
                 cfg.logger.wandb.group = hydra_cfg.sweep.dir  # jobs of one sweep, grouped in wandb
         summary = train(cfg, run_dir, resume=resuming)
     except (ConfigError, NonFiniteLossError) as err:
+        if isinstance(err, ConfigError):  # found while building (the env, memory): leave no directory
+            discard_new_directories(hydra_cfg.runtime.output_dir, f"{hydra_cfg.job.name}.log")
         print(f"cbdpi: error: {err}", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:
         sys.exit(130)
+    if summary["interrupted"]:
+        sys.exit(EXIT_STOPPED)
     return summary["last_eval_return"]  # the value a Hydra sweeper would optimise
 
 
 if __name__ == "__main__":
+    try:  # what can be checked without building anything, before Hydra creates a directory
+        check_command_line(sys.argv[1:], CONFIG_DIR)
+    except ConfigError as err:
+        print(f"cbdpi: error: {err}", file=sys.stderr)
+        sys.exit(2)
     main()
