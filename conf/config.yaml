@@ -109,3 +109,32 @@ hydra:
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}   # each job's overrides: <subdir>/.hydra/overrides.yaml
+  help:  # python train.py --help
+    app_name: cbdpi
+    header: "Continuous BDPI (train.py): python train.py [SETTING=VALUE ...]; -m for a sweep"
+    footer: "Every setting: docs/configuration.md; python train.py --cfg job --resolve prints the composed configuration."
+    template: |-
+      ${hydra.help.header}
+
+      Main settings (defaults: the paper's BipedalWalker-v3 configuration, section 4.2):
+        env=NAME                    an env file of conf/env/ (its hyper-parameters), or env.name=<Gym id>
+        algo=cbdpi|sac              Continuous BDPI, or the Soft Actor-Critic baseline
+        critics=16                  number of critics Nc
+        seed=0                      seeds the run; evaluations replay the same start states
+        collector.total_frames=N    env steps to train for
+        replay_buffer.batch_size=N  experiences per critic per update
+        loss.rho=4                  advantage range of the dueling critics (scale it to the rewards)
+        loss.alpha=0.1              critic learning rate of Eq. 4
+        compile=true                torch.compile the update (falls back to eager without a C++ compiler)
+        precision=fp32|bf16         bf16: the critic fits' matmuls on the bf16 units
+        threads=N                   torch threads (give parallel runs threads=1)
+        device=auto|cpu|cuda        where the networks and updates run
+        logger.backend=csv|wandb|tensorboard|none
+        eval.interval=N eval.episodes=10
+        checkpoint.interval=N       frames between checkpoints
+        resume=RUN_DIR              continue a run from its last checkpoint
+
+      Config groups (GROUP=OPTION):
+      $APP_CONFIG_GROUPS
+
+      ${hydra.help.footer}

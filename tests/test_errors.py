@@ -1,4 +1,4 @@
-"""Bad input gets one clear line naming the setting; the README's error table is these cases."""
+"""Bad input gets one clear line naming the setting; docs/running.md's error table is these cases."""
 
 import os
 from pathlib import Path
@@ -19,7 +19,7 @@ from train import CONFIG_DIR, train
 # Pendulum, no evaluation, no logger: the errors come from building the run, not from running it
 TINY = ["env=Pendulum-v1", *TINY_RUN, "eval.interval=0", "logger.backend=none"]
 
-# (what the user typed on top of TINY, the start of the one-line error). README.md shows each.
+# (what the user typed on top of TINY, the start of the one-line error). docs/running.md shows each.
 BAD_CONFIGS = [
     (
         "env.name=CartPole-v1",
@@ -225,9 +225,9 @@ def test_a_non_finite_parameter_is_named():
         NonFiniteGuard.check(net, 3)
 
 
-def test_readme_error_table_lists_these_errors():
-    readme = (ROOT / "README.md").read_text()
-    rows = [line for line in readme.splitlines() if line.startswith("| `")]
+def test_the_documented_error_table_lists_these_errors():
+    table = (ROOT / "docs" / "running.md").read_text().split("## Bad input", 1)[1]
+    rows = [line for line in table.splitlines() if line.startswith("| `")]
     for override, message in BAD_CONFIGS + TYPE_ERRORS + COMMAND_LINE_ERRORS:
         if override == "device=cuda":
             continue

@@ -157,3 +157,10 @@ def test_compile_falls_back_to_eager_without_a_cpp_compiler(monkeypatch, capsys)
     monkeypatch.delenv("CXX", raising=False)
     assert not tmp.exists() and resolve_compile(cfg) is False
     assert "compile=true needs a C++ compiler" in capsys.readouterr().err
+
+
+def test_help_describes_the_main_settings(tmp_path):
+    result = run_train(["--help"], tmp_path, timeout=120)
+    assert result.returncode == 0
+    for setting in ("critics=16", "precision=fp32|bf16", "resume=RUN_DIR", "algo: cbdpi, sac"):
+        assert setting in result.stdout, setting
