@@ -27,7 +27,6 @@ from tensordict import TensorDictBase
 from tqdm import tqdm
 from tqdm.contrib.logging import logging_redirect_tqdm
 
-from cbdpi.algo.updater import NonFiniteLossError
 from cbdpi.builders import (
     make_agent,
     make_collector,
@@ -48,10 +47,11 @@ from cbdpi.checkpoint import (
 )
 from cbdpi.config import discard_new_directories
 from cbdpi.env_state import env_state, restore_env, restore_rng_only
-from cbdpi.errors import ConfigError, check_command_line, resume_config, validate_config
+from cbdpi.errors import ConfigError, NonFiniteLossError
 from cbdpi.evaluation import evaluate
 from cbdpi.guard import NonFiniteGuard
 from cbdpi.progress import ProgressLog
+from cbdpi.validation import check_command_line, resume_config, validate_config
 
 log = logging.getLogger("cbdpi")
 

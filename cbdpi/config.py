@@ -4,7 +4,7 @@ composing; and the Hydra callback that lets a rejected run remove the directorie
 
 The schema gives types only; the values live in ``conf/`` (``config.yaml`` extends the schema
 through its defaults list: ``- base_config``). Ranges and choices that types cannot express are
-checked by ``cbdpi.errors.validate_config``.
+checked by ``cbdpi.validation.validate_config``.
 """
 
 from __future__ import annotations

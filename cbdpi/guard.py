@@ -8,7 +8,7 @@ import copy
 import torch
 from torch.utils._pytree import tree_map
 
-from cbdpi.algo.updater import NonFiniteLossError
+from cbdpi.errors import NonFiniteLossError
 
 
 def _clone(value):

@@ -1,5 +1,6 @@
 """The discriminator actor: uniform when untrained, concentrated after training, TorchRL policy."""
 
+import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.collectors import Collector
@@ -25,6 +26,7 @@ def _ks_uniform(samples, low, high):
     return torch.maximum((cdf - x).abs(), (x - (cdf - 1 / n)).abs()).max().item()
 
 
+@pytest.mark.slow
 def test_untrained_actor_is_uniform_over_the_box():
     spec = _spec([-1.0, 0.0, -2.0], [1.0, 3.0, -1.0])
     actor = DiscriminatorActor(DiscriminatorNetwork(5, 3), spec, num_candidates=256)
@@ -91,6 +93,7 @@ def test_rejecting_every_candidate_falls_back_per_setting():
         assert action.std(0).min() > 0.4  # equal pi everywhere: still spread over the box
 
 
+@pytest.mark.slow
 def test_collector_runs_the_actor_on_bipedal_walker():
     env = GymEnv("BipedalWalker-v3")
     actor = DiscriminatorActor(DiscriminatorNetwork(24, 4), env.action_spec, num_candidates=128)

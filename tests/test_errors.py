@@ -8,10 +8,10 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.envs import GymEnv, Transform, TransformedEnv
 
-from cbdpi.algo.updater import NonFiniteLossError
 from cbdpi.checkpoint import CHECKPOINT_DIR, LATEST, latest_checkpoint
-from cbdpi.errors import ConfigError, check_command_line, resume_config, validate_config
+from cbdpi.errors import ConfigError, NonFiniteLossError
 from cbdpi.guard import NonFiniteGuard
+from cbdpi.validation import check_command_line, resume_config, validate_config
 from conftest import ROOT, compose_config, run_train
 from conftest import TINY as TINY_RUN
 from train import CONFIG_DIR, train
@@ -73,6 +73,7 @@ TYPE_ERRORS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("override, message", BAD_CONFIGS, ids=[o for o, _ in BAD_CONFIGS])
 def test_bad_config_is_a_clear_error(tmp_path, override, message):
     cfg = compose_config([*TINY, override])
@@ -125,6 +126,7 @@ COMMAND_LINE_ERRORS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("override, message", COMMAND_LINE_ERRORS, ids=[o for o, _ in COMMAND_LINE_ERRORS])
 def test_a_rejected_command_line_leaves_no_directory(tmp_path, override, message):
     (tmp_path / "notes.txt").write_text("the user's own file")
@@ -143,6 +145,7 @@ def _finished_run(tmp_path) -> Path:
     return run_dir
 
 
+@pytest.mark.slow
 def test_a_rejected_resume_leaves_the_run_as_it_was(tmp_path):
     run_dir = _finished_run(tmp_path)
     (run_dir / "train.log").touch()  # as a run started by train.py has
@@ -158,6 +161,7 @@ def test_a_rejected_resume_leaves_the_run_as_it_was(tmp_path):
     assert sorted(os.walk(run_dir)) == before  # no .hydra/resume-<date>/ left behind
 
 
+@pytest.mark.slow
 def test_resume_errors(tmp_path, monkeypatch):
     cfg = compose_config([*TINY, "resume=x"])
     monkeypatch.chdir(tmp_path)
@@ -203,6 +207,7 @@ def nan_reward_pendulum(name, device="cpu", **kwargs):
     return TransformedEnv(GymEnv(name, device=device), NaNRewardAfter(40))
 
 
+@pytest.mark.slow
 def test_nan_stops_the_run_naming_the_term_and_saves_the_last_good_state(tmp_path):
     constructor = f"{__name__}.nan_reward_pendulum"
     cfg = compose_config([*TINY, f"env.constructor={constructor}", "checkpoint.interval=0"])

@@ -3,6 +3,7 @@ random draws, so an unchanged policy always gets the same return."""
 
 import json
 
+import pytest
 import torch
 
 from cbdpi.algo.actor import DiscriminatorActor, DiscriminatorNetwork
@@ -38,6 +39,7 @@ def test_evaluation_leaves_trainings_random_stream_alone():
     assert torch.equal(torch.rand(3), expected)
 
 
+@pytest.mark.slow
 def test_a_run_whose_actor_never_trains_evaluates_the_same_every_time(tmp_path):
     # actor_gradient_steps=0: the discriminator keeps its initial weights, so every evaluation
     # must return exactly the same, at frames 30, 60 and 90

@@ -1,6 +1,7 @@
 """A short training run really improves on an easy task, using the parts without train.py:
 actor + loss + schedule on a TorchRL env written in Python (not one of our configs)."""
 
+import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.collectors import Collector
@@ -14,6 +15,8 @@ from cbdpi.algo.critics import CriticEnsemble
 from cbdpi.algo.loss import CBDPILoss
 from cbdpi.algo.updater import CBDPIUpdater
 from cbdpi.algo.vae import ConditionalVAE
+
+pytestmark = pytest.mark.slow  # a learning run
 
 
 class ReachTargetEnv(EnvBase):

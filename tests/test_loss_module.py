@@ -57,7 +57,8 @@ def test_a_batch_shared_by_all_critics_is_accepted():
 
 
 def test_a_nan_loss_stops_with_a_message_naming_the_term_and_update():
-    from cbdpi.algo.updater import CBDPIUpdater, NonFiniteLossError
+    from cbdpi.algo.updater import CBDPIUpdater
+    from cbdpi.errors import NonFiniteLossError
 
     loss = make_loss()
     batch = _batch()

@@ -30,7 +30,7 @@ def _batch(nc=NC, n=N):
     )
 
 
-@pytest.mark.parametrize("compile", [False, True], ids=["eager", "compiled"])
+@pytest.mark.parametrize("compile", [False, pytest.param(True, marks=pytest.mark.slow)], ids=["eager", "compiled"])
 def test_fast_update_equals_per_critic_reference(compile):
     """Compared: Eq. 4 targets, and every parameter after the update (each depends on the greedy
     actions, Eq. 5 targets, VAE samples of V(s') and the stabilisation targets)."""
@@ -98,6 +98,7 @@ def test_two_updates_swap_roles_back_and_train_the_other_slot():
     assert not torch.equal(loss.critics.slots[0].value.weights[0], initial.critics.slots[0].value.weights[0])
 
 
+@pytest.mark.slow
 def test_bf16_update_takes_the_fp32_step():
     """precision=bf16 computes the critic fits' hidden layers in bf16 (fp32 weights, moments,
     targets and output layer). The Eq. 4 targets are computed before any fit, in fp32: identical.

@@ -16,6 +16,8 @@ from cbdpi.env_state import EpisodeReplay
 from conftest import compose_config, run_train, train_command, train_env
 from train import EXIT_STOPPED, train
 
+pytestmark = pytest.mark.slow  # full runs, killed and resumed
+
 # Pendulum episodes are 200 steps: checkpoints at 120, 240, ... fall mid-episode, so a resume must
 # restore a running simulator, not just start a new episode.
 SMALL = [

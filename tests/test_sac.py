@@ -7,9 +7,9 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from cbdpi.algo.updater import NonFiniteLossError
 from cbdpi.baselines.sac import SACUpdater, make_sac_agent, make_sac_updater
 from cbdpi.builders import make_env, make_replay_buffer
+from cbdpi.errors import NonFiniteLossError
 from cbdpi.evaluation import evaluate
 from conftest import compose_config
 
@@ -187,6 +187,7 @@ def _train(env, actor, updater, rb, steps, random_steps):
             updater.update(updater.sample(rb))
 
 
+@pytest.mark.slow
 def test_sac_learns_pendulum_in_3000_steps():
     """CPU-sized (64x64 nets, batch 128, lr 1e-3; ~25 s on one core). Pendulum's deterministic
     return varies a lot with the start states, hence a margin rather than a fixed level."""

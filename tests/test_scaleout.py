@@ -14,6 +14,8 @@ from conftest import TINY as TINY_RUN
 from conftest import compose_config, run_train
 from train import train
 
+pytestmark = pytest.mark.slow  # launchers, collector processes, batched envs
+
 # 40 frames, one evaluation at the end, no periodic checkpoint
 TINY = [*TINY_RUN, "collector.total_frames=40", "eval.interval=40", "checkpoint.interval=0"]
 

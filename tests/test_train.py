@@ -14,6 +14,8 @@ from cbdpi.errors import ConfigError
 from conftest import ROOT, TINY, compose_config, run_train, train_command, train_env
 from train import EXIT_STOPPED, StopRequest
 
+pytestmark = pytest.mark.slow  # train.py end to end, in subprocesses
+
 
 def test_bipedal_walker_csv_run_end_to_end(tmp_path):
     run_dir = tmp_path / "run"

@@ -28,13 +28,10 @@ from torch.profiler import record_function
 from cbdpi.algo.fit import make_fit
 from cbdpi.algo.loss import CBDPILoss, actor_mse, critic_mse, draw_noise, vae_elbo_loss
 from cbdpi.algo.vae import ConditionalVAE
+from cbdpi.errors import NonFiniteLossError
 
 ACTOR_UPDATES = ("sequential", "batched")
 PRECISIONS = ("fp32", "bf16")
-
-
-class NonFiniteLossError(RuntimeError):
-    """A loss became NaN or infinite: training stops rather than continue on garbage."""
 
 
 class CBDPIUpdater:

@@ -19,7 +19,7 @@ from torchrl.envs import EnvBase
 from torchrl.modules import MLP, NormalParamExtractor, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 
-from cbdpi.algo.updater import NonFiniteLossError
+from cbdpi.errors import NonFiniteLossError
 
 METRICS = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")
 LOSSES = ("loss_actor", "loss_qvalue", "loss_alpha")
