@@ -132,13 +132,14 @@ class AdamFit:
         return loss
 
     def state_dict(self) -> dict:
-        """``torch.optim.Adam``'s format: a compiled run's state loads into an eager one."""
-        step = self.step_count.to(torch.float32)
+        """``torch.optim.Adam``'s format (a compiled run's state loads into an eager one), holding
+        references to the moments as ``torch.optim.Optimizer.state_dict`` does: copy to keep."""
+        # one step tensor per entry: torch.optim.Adam increments each in place
         state = {
-            i: {"step": step.clone(), "exp_avg": m.clone(), "exp_avg_sq": v.clone()}
+            i: {"step": self.step_count.to(torch.float32), "exp_avg": m, "exp_avg_sq": v}
             for i, (m, v) in enumerate(zip(self.exp_avg, self.exp_avg_sq, strict=True))
         }
-        return {"state": state, "param_groups": [dict(group) for group in self._param_groups]}
+        return {"state": state, "param_groups": self._param_groups}
 
     def load_state_dict(self, state: dict) -> None:
         state = _as_adam_state(state, None)
