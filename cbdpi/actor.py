@@ -22,6 +22,12 @@ from cbdpi.stacked import StackedStateInputMLP
 
 ON_REJECT = ("proportional", "best", "uniform")
 
+# Acting evaluates pi on every (observation, candidate) pair, and the eager network materialises
+# [observations, candidates, hidden] activations (three at once): 4 GB per 1000 observations at
+# 4096 candidates x 256 hidden units. Observations are evaluated in chunks of at most this many
+# (observation x candidate x hidden unit) elements, 32 MB per activation tensor, whatever the batch.
+MAX_CHUNK_ELEMENTS = 2**23
+
 
 class DiscriminatorNetwork(nn.Module):
     """pi(s, a) = sigmoid(MLP([s; a])), first layer factorised (state half once per state).
@@ -42,6 +48,11 @@ class DiscriminatorNetwork(nn.Module):
                 weight.zero_()
                 bias.zero_()
 
+    @property
+    def hidden_width(self) -> int:
+        """The widest hidden layer: evaluating K actions of B states materialises [B, K, width]."""
+        return max([self.net.w_input.shape[-1]] + [w.shape[-1] for w in self.net.rest.weights[:-1]])
+
     def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """``obs: [B, obs_dim], actions: [B, K, action_dim] -> probabilities [B, K]``."""
         return torch.sigmoid(self.net(obs.unsqueeze(0), actions.unsqueeze(0))[0, ..., 0])
@@ -56,7 +67,9 @@ class DiscriminatorActor(TensorDictModuleBase):
     what continuing the scan over ever more candidates converges to, so the policy stays the
     paper's a ~ pi(a|s); ``best`` takes the candidate with the largest pi; ``uniform`` takes the
     first candidate. ``DETERMINISTIC`` / ``MODE`` / ``MEAN`` / ``MEDIAN``: the candidate with the
-    largest pi. Works on any batch shape of observations.
+    largest pi. Works on any batch shape of observations; large batches are evaluated in chunks
+    (``MAX_CHUNK_ELEMENTS``) after every random number is drawn, so the actions do not depend on
+    the chunking.
     """
 
     def __init__(
@@ -87,7 +100,7 @@ class DiscriminatorActor(TensorDictModuleBase):
         """``obs: [B, obs_dim] -> actions [B, action_dim]``."""
         batch = obs.shape[0]
         candidates = self.action_box.sample(batch, self.num_candidates)
-        probs = self.network(obs, candidates)
+        probs = self._probabilities(obs, candidates)
         if deterministic:
             index = probs.argmax(-1)
         else:
@@ -98,6 +111,15 @@ class DiscriminatorActor(TensorDictModuleBase):
             if not bool(any_accepted.all()):
                 index = torch.where(any_accepted, index, self._fallback(probs))
         return candidates[torch.arange(batch, device=obs.device), index]
+
+    def _probabilities(self, obs: torch.Tensor, candidates: torch.Tensor) -> torch.Tensor:
+        """pi of every candidate, ``chunk`` observations per network call. The network draws no
+        random numbers and each observation's row is computed alone, so chunks change nothing."""
+        chunk = max(1, MAX_CHUNK_ELEMENTS // (self.num_candidates * self.network.hidden_width))
+        if obs.shape[0] <= chunk:
+            return self.network(obs, candidates)
+        parts = [self.network(obs[i : i + chunk], candidates[i : i + chunk]) for i in range(0, obs.shape[0], chunk)]
+        return torch.cat(parts)
 
     def _fallback(self, probs: torch.Tensor) -> torch.Tensor:
         if self.on_reject == "proportional":

@@ -144,3 +144,55 @@ def test_vae_actor_ablation_imitates_the_greedy_actions():
         )
     )
     assert torch.isfinite(loss_td["loss_actor"])
+
+
+def test_chunked_acting_equals_one_network_call(monkeypatch):
+    """Large batches are evaluated a few observations at a time (bounded memory); the actions are
+    exactly those of one call on the whole batch, stochastic (accepted and fallback rows) and
+    deterministic."""
+    import cbdpi.actor as actor_module
+
+    net = DiscriminatorNetwork(3, 2, [16], zero_init_output=False)
+    with torch.no_grad():
+        net.net.output_layer[1].fill_(-4.0)  # pi ~ 0.02: some rows accept none of 64 candidates
+    actor = DiscriminatorActor(net, _spec([-1.0, -2.0], [1.0, 0.5]), num_candidates=64)
+    obs = torch.randn(5, 13, 3)  # any batch shape: 65 observations
+    rows_per_call = []
+    forward = net.forward
+    monkeypatch.setattr(net, "forward", lambda o, a: rows_per_call.append(o.shape[0]) or forward(o, a))
+
+    def act(mode, max_elements):
+        monkeypatch.setattr(actor_module, "MAX_CHUNK_ELEMENTS", max_elements)
+        rows_per_call.clear()
+        torch.manual_seed(3)
+        with set_exploration_type(mode):
+            action = actor(TensorDict({"observation": obs}, [5, 13]))["action"]
+        return action, list(rows_per_call), torch.rand(1)  # and the generator's state after
+
+    for mode in (ExplorationType.RANDOM, ExplorationType.DETERMINISTIC):
+        whole, whole_calls, after_whole = act(mode, 2**40)
+        chunked, chunked_calls, after_chunked = act(mode, 7 * 64 * 16)  # 7 observations per call
+        one_by_one, single_calls, after_single = act(mode, 1)
+        assert whole_calls == [65] and chunked_calls == [7] * 9 + [2] and single_calls == [1] * 65
+        assert whole.shape == (5, 13, 2)
+        assert torch.equal(whole, chunked) and torch.equal(whole, one_by_one), mode
+        assert torch.equal(after_whole, after_chunked) and torch.equal(after_whole, after_single)
+    # the fallback really ran: rows where no candidate was accepted exist in this set-up
+    torch.manual_seed(3)
+    candidates = actor.action_box.sample(65, 64)
+    probs = net(obs.reshape(65, 3), candidates)
+    accepted = (torch.rand_like(probs) < probs).any(-1)
+    assert 0 < int(accepted.sum()) < 65
+
+
+def test_acting_on_many_observations_stays_within_the_chunk_size(monkeypatch):
+    from cbdpi.actor import MAX_CHUNK_ELEMENTS
+
+    net = DiscriminatorNetwork(24, 4, [256])
+    actor = DiscriminatorActor(net, _spec([-1.0] * 4, [1.0] * 4), num_candidates=4096)
+    rows_per_call = []
+    forward = net.forward
+    monkeypatch.setattr(net, "forward", lambda o, a: rows_per_call.append(o.shape[0]) or forward(o, a))
+    action = actor(TensorDict({"observation": torch.randn(20, 24)}, [20]))["action"]
+    assert action.shape == (20, 4) and sum(rows_per_call) == 20 and len(rows_per_call) > 1
+    assert max(rows_per_call) * 4096 * 256 <= MAX_CHUNK_ELEMENTS
