@@ -4,12 +4,21 @@ Layout under the run directory::
 
     checkpoints/
         LATEST                  # the name of the newest complete checkpoint (renamed into place)
-        000050000/state.pt      # networks, optimisers, counters, RNG states, env state, summary
-        000050000/replay_buffer # TorchRL's ``ReplayBuffer.dumps`` (storage, sampler, writer)
+        000050000/state.pt      # networks, optimisers, counters, RNG states, env state, summary,
+                                # and the replay buffer's state without its rows (writer cursor,
+                                # sampler, number of rows, capacity)
+        000050000/replay_rows/  # the buffer's filled rows [0, len), a memory-mapped TensorDict
 
 A checkpoint is written into a fresh folder, then ``LATEST`` is switched to it with an atomic
 rename, then older folders are deleted: a process killed at any moment leaves ``LATEST`` naming a
 complete checkpoint.
+
+Only the filled rows of the buffer are written, so a checkpoint grows with the data collected, not
+with ``replay_buffer.capacity`` (TorchRL's ``ReplayBuffer.dumps`` writes the whole preallocated
+storage: 77 MB for 5k Pendulum frames in a 1M buffer). A buffer that has wrapped around is full:
+all its rows are written, and the writer's cursor says where the next one goes. Checkpoints in the
+earlier layout (a ``replay_buffer/`` folder written by ``ReplayBuffer.dumps``) still load, through
+``ReplayBuffer.loads``.
 """
 
 from __future__ import annotations
@@ -20,13 +29,16 @@ import shutil
 
 import numpy as np
 import torch
+from tensordict import TensorDict
 
 from cbdpi.errors import ConfigError
 
 CHECKPOINT_DIR = "checkpoints"
 LATEST = "LATEST"
 STATE_FILE = "state.pt"
-BUFFER_DIR = "replay_buffer"
+BUFFER_ROWS_DIR = "replay_rows"
+BUFFER_STATE = "replay_buffer"  # its key in state.pt
+LEGACY_BUFFER_DIR = "replay_buffer"  # ReplayBuffer.dumps, the layout before replay_rows/
 
 
 def rng_state() -> dict:
@@ -57,9 +69,9 @@ def save_checkpoint(run_dir: str, state: dict, replay_buffer=None) -> str:
     staging = folder + ".partial"
     shutil.rmtree(staging, ignore_errors=True)
     os.makedirs(staging)
-    torch.save(state, os.path.join(staging, STATE_FILE))
     if replay_buffer is not None:
-        replay_buffer.dumps(os.path.join(staging, BUFFER_DIR))
+        state = {**state, BUFFER_STATE: save_buffer_rows(replay_buffer, os.path.join(staging, BUFFER_ROWS_DIR))}
+    torch.save(state, os.path.join(staging, STATE_FILE))
     _fsync_tree(staging)
     os.replace(staging, folder)
     pointer = os.path.join(root, LATEST)
@@ -73,6 +85,44 @@ def save_checkpoint(run_dir: str, state: dict, replay_buffer=None) -> str:
             path = os.path.join(root, entry)
             shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
     return folder
+
+
+def save_buffer_rows(replay_buffer, folder: str) -> dict:
+    """Write the filled rows of ``replay_buffer``'s storage to ``folder`` (TensorDict's memmap
+    format, one file per entry) and return the rest of its state: TorchRL's ``state_dict`` of
+    the buffer without the storage, the number of rows and the capacity."""
+    storage = replay_buffer.storage
+    state = {key: value for key, value in replay_buffer.state_dict().items() if key != "_storage"}
+    rows = len(storage)
+    if rows:
+        # a slice of the storage: only these rows are copied, straight from RAM or from the live
+        # memory-mapped files to the checkpoint's files
+        storage._storage[:rows].memmap(folder, copy_existing=True)
+    return {**state, "rows": rows, "capacity": storage.max_size}
+
+
+def load_buffer_rows(replay_buffer, folder: str, state: dict) -> None:
+    """Put the rows written by ``save_buffer_rows`` back into a freshly built, empty
+    ``replay_buffer`` of the same capacity, with its writer cursor, sampler and other state."""
+    storage = replay_buffer.storage
+    if state["capacity"] != storage.max_size:
+        raise ValueError(f"the checkpoint's buffer holds {state['capacity']} rows, this one {storage.max_size}")
+    rows = state["rows"]
+    if rows:
+        saved = TensorDict.load_memmap(folder)
+        storage._init(saved[0])  # allocates the whole capacity, as a first write would
+        storage._storage[:rows] = saved
+        storage._len = rows
+    # TorchRL's ReplayBuffer.load_state_dict without the storage; the batch size and prefetching
+    # come from the configuration the buffer was built with, like its capacity
+    replay_buffer.sampler.load_state_dict(state["_sampler"])
+    replay_buffer.writer.load_state_dict(state["_writer"])
+    replay_buffer.transform.load_state_dict(state["_transforms"])
+    if state.get("_rng") is not None:
+        rng_state, device = state["_rng"]
+        generator = torch.Generator(device=device)
+        generator.set_state(rng_state)
+        replay_buffer.set_rng(generator)
 
 
 def _fsync_tree(folder: str) -> None:
@@ -100,8 +150,11 @@ def load_checkpoint(run_dir: str, replay_buffer=None) -> dict:
         raise ConfigError(f"resume={run_dir!r}: no checkpoint there (expected {CHECKPOINT_DIR}/{LATEST})")
     try:
         state = torch.load(os.path.join(folder, STATE_FILE), map_location="cpu", weights_only=False)
-        if replay_buffer is not None and os.path.isdir(os.path.join(folder, BUFFER_DIR)):
-            replay_buffer.loads(os.path.join(folder, BUFFER_DIR))
+        buffer_state = state.pop(BUFFER_STATE, None) if isinstance(state, dict) else None
+        if replay_buffer is not None and buffer_state is not None:
+            load_buffer_rows(replay_buffer, os.path.join(folder, BUFFER_ROWS_DIR), buffer_state)
+        elif replay_buffer is not None and os.path.isdir(os.path.join(folder, LEGACY_BUFFER_DIR)):
+            replay_buffer.loads(os.path.join(folder, LEGACY_BUFFER_DIR))
     except Exception as err:  # truncated zip, bad pickle, missing buffer files: all "corrupt"
         first_line = (str(err).strip().splitlines() or [type(err).__name__])[0]
         raise ConfigError(f"resume={run_dir!r}: the checkpoint {folder} is unreadable ({first_line})") from None

@@ -189,3 +189,84 @@ def test_episode_replay_keeps_every_action_past_its_first_buffer():
     assert replay.actions == []
     replay._step(TensorDict({"action": torch.tensor([3.0, 4.0])}, []), TensorDict({}, []))
     assert [a.tolist() for a in replay.actions] == [[3.0, 4.0]]
+
+
+def _buffer(storage_kind: str, capacity: int, scratch: Path):
+    from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
+
+    if storage_kind == "memmap":
+        return TensorDictReplayBuffer(storage=LazyMemmapStorage(capacity, scratch_dir=str(scratch)))
+    return TensorDictReplayBuffer(storage=LazyTensorStorage(capacity))
+
+
+def _transitions(start: int, count: int) -> TensorDict:
+    steps = torch.arange(start, start + count)
+    return TensorDict(
+        {
+            "observation": steps[:, None].float().expand(count, 3),
+            "action": -steps[:, None].float(),
+            "next": {"reward": steps[:, None].double(), "done": (steps % 7 == 0)[:, None]},
+        },
+        [count],
+    )
+
+
+@pytest.mark.parametrize("storage_kind", ["memory", "memmap"])
+@pytest.mark.parametrize("written", [13, 29], ids=["partly-filled", "wrapped-around"])
+def test_checkpoint_holds_the_filled_rows_and_restores_the_buffer_exactly(tmp_path, storage_kind, written):
+    from cbdpi.checkpoint import BUFFER_ROWS_DIR, load_checkpoint
+
+    capacity = 16 if written > 16 else 1000
+    buffer = _buffer(storage_kind, capacity, tmp_path / "live")
+    buffer.extend(_transitions(0, written))
+    folder = Path(save_checkpoint(str(tmp_path / "run"), {"frames": written}, buffer))
+    rows = min(written, capacity)
+    # sized by content: the rows written, not the capacity
+    assert (folder / BUFFER_ROWS_DIR / "observation.memmap").stat().st_size == rows * 3 * 4
+
+    restored = _buffer(storage_kind, capacity, tmp_path / "live2")
+    state = load_checkpoint(str(tmp_path / "run"), restored)
+    assert state == {"frames": written}
+    assert len(restored) == len(buffer) == rows
+    writer = {"_cursor": written % capacity, "_write_count": written}
+    assert restored.writer.state_dict() == buffer.writer.state_dict() == writer
+    assert (restored.storage._storage[:rows] == buffer.storage._storage[:rows]).all()
+    for copy in (buffer, restored):  # the next writes land on the same rows, sampling draws the same
+        copy.extend(_transitions(written, 5))
+    torch.manual_seed(5)
+    first = buffer.sample(8)
+    torch.manual_seed(5)
+    second = restored.sample(8)
+    assert (first == second).all() and len(restored) == len(buffer)
+    assert (restored.storage._storage[: len(buffer)] == buffer.storage._storage[: len(buffer)]).all()
+
+
+def test_checkpoint_of_the_earlier_layout_still_loads(tmp_path):
+    from cbdpi.checkpoint import LEGACY_BUFFER_DIR, load_checkpoint
+
+    buffer = _buffer("memory", 100, tmp_path)
+    buffer.extend(_transitions(0, 30))
+    folder = Path(save_checkpoint(str(tmp_path / "run"), {"frames": 30}))  # state.pt only
+    buffer.dumps(folder / LEGACY_BUFFER_DIR)  # the buffer as ReplayBuffer.dumps wrote it
+    restored = _buffer("memory", 100, tmp_path)
+    assert load_checkpoint(str(tmp_path / "run"), restored) == {"frames": 30}
+    assert len(restored) == 30 and restored.writer.state_dict() == buffer.writer.state_dict()
+    assert (restored.storage._storage[:30] == buffer.storage._storage[:30]).all()
+
+
+def test_resume_with_a_wrapped_around_buffer_equals_straight_run(tmp_path):
+    # capacity 40 < 150 frames: the buffer has wrapped around when the checkpoint is written
+    overrides = [*SMALL, "replay_buffer.capacity=40", "checkpoint.interval=0", "eval.interval=0"]
+    longer = compose_config([*overrides, "collector.total_frames=250"])
+    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
+    train(longer, str(straight))
+    train(compose_config([*overrides, "collector.total_frames=150"]), str(resumed))
+    halfway = _final_state(resumed)
+    assert halfway["replay_buffer"]["rows"] == 40 and halfway["replay_buffer"]["_writer"]["_cursor"] == 150 % 40
+    train(longer, str(resumed), resume=True)
+    end, straight_end = _final_state(resumed), _final_state(straight)
+    _assert_same_learning_state(end, straight_end)
+    writer = {"_cursor": 250 % 40, "_write_count": 250}
+    assert end["replay_buffer"]["_writer"] == straight_end["replay_buffer"]["_writer"] == writer
+    rows = [TensorDict.load_memmap(Path(latest_checkpoint(str(run))) / "replay_rows") for run in (resumed, straight)]
+    assert rows[0].batch_size == (40,) and (rows[0] == rows[1]).all()
