@@ -118,8 +118,12 @@ class DiscriminatorActor(TensorDictModuleBase):
         chunk = max(1, MAX_CHUNK_ELEMENTS // (self.num_candidates * self.network.hidden_width))
         if obs.shape[0] <= chunk:
             return self.network(obs, candidates)
-        parts = [self.network(obs[i : i + chunk], candidates[i : i + chunk]) for i in range(0, obs.shape[0], chunk)]
-        return torch.cat(parts)
+        # one output allocated up front: no small allocations outlive a chunk's large temporaries
+        # (those would fragment the heap, see builders.tune_malloc)
+        probs = obs.new_empty(candidates.shape[:2])
+        for i in range(0, obs.shape[0], chunk):
+            probs[i : i + chunk] = self.network(obs[i : i + chunk], candidates[i : i + chunk])
+        return probs
 
     def _fallback(self, probs: torch.Tensor) -> torch.Tensor:
         if self.on_reject == "proportional":

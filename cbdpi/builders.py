@@ -49,8 +49,14 @@ def tune_malloc() -> None:
 
     The update allocates and frees the same large tensors thousands of times per env step; with
     glibc's defaults each free of a large block is an munmap and each allocation a page-faulting
-    mmap. Same effect as ``MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1e11`` (~1.7x measured on
-    eager code on a 2-core VM). No-op where glibc is absent.
+    mmap (eager update, 4 critics x 256: ~400k page faults and ~0.75 s of kernel time per update,
+    ~1.9x slower than with this). ``M_MMAP_MAX=0`` serves every block from the heap;
+    ``M_TRIM_THRESHOLD`` keeps at most 1 GiB of free memory at the heap's top and returns the rest
+    to the OS. Both are needed: a fixed trim threshold alone turns off glibc's adaptive mmap
+    threshold, so every block over 128 KiB is mmapped again (20k faults per compiled update instead
+    of 2k), and ``M_MMAP_MAX=0`` alone trims the heap's top at 128 KiB, faulting it back in at
+    the next update. Same as ``MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1073741824``. No-op where
+    glibc is absent.
     """
     if not sys.platform.startswith("linux"):
         return
@@ -59,7 +65,7 @@ def tune_malloc() -> None:
     except OSError:
         return
     m_trim_threshold, m_mmap_max = -1, -4  # from glibc's malloc.h
-    libc.mallopt(m_trim_threshold, 100_000_000_000 if ctypes.sizeof(ctypes.c_long) == 8 else 2**31 - 1)
+    libc.mallopt(m_trim_threshold, ctypes.c_int(2**30))  # mallopt takes a C int: at most 2 GiB
     libc.mallopt(m_mmap_max, 0)
 
 
