@@ -55,7 +55,7 @@ def make_actor():
     import torch
     from torchrl.data import Bounded
 
-    from cbdpi.actor import DiscriminatorActor, DiscriminatorNetwork
+    from cbdpi.algo.actor import DiscriminatorActor, DiscriminatorNetwork
 
     torch.manual_seed(0)
     network = DiscriminatorNetwork(24, 4, [256], zero_init_output=False)

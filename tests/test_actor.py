@@ -93,6 +93,31 @@ def test_rejecting_every_candidate_falls_back_per_setting():
         assert action.std(0).min() > 0.4  # equal pi everywhere: still spread over the box
 
 
+class _TinyLinearPi(torch.nn.Module):
+    """pi(s, a) = 1e-20 (a_0 + 1) / 2: no candidate is ever accepted, and pi still varies."""
+
+    hidden_width = 1
+
+    def forward(self, obs, actions):
+        return 1e-20 * (actions[..., 0] + 1) / 2
+
+
+@pytest.mark.parametrize(
+    "on_reject, mean_a0",
+    [
+        ("best", 1.0 - 1 / 257),  # the largest of 256 uniform a_0: E = 1 - 2/(K+1)
+        ("uniform", 0.0),  # the first candidate: uniform a_0
+        ("proportional", 1 / 3),  # a_0 with density (a_0 + 1)/2 on [-1, 1] as K grows: E = 1/3
+    ],
+)
+def test_each_fallback_picks_the_candidate_its_name_says(on_reject, mean_a0):
+    torch.manual_seed(0)
+    actor = DiscriminatorActor(_TinyLinearPi(), _spec([-1.0, -1.0], [1.0, 1.0]), num_candidates=256, on_reject=on_reject)
+    a0 = actor(TensorDict({"observation": torch.randn(4000, 2)}, [4000]))["action"][:, 0]
+    # standard errors: 0.0001 (best), 0.009 (uniform), 0.0075 (proportional); the values 0.05 apart
+    assert abs(a0.mean().item() - mean_a0) < 0.03, (on_reject, a0.mean().item())
+
+
 @pytest.mark.slow
 def test_collector_runs_the_actor_on_bipedal_walker():
     env = GymEnv("BipedalWalker-v3")

@@ -127,7 +127,11 @@ class DiscriminatorActor(TensorDictModuleBase):
 
     def _fallback(self, probs: torch.Tensor) -> torch.Tensor:
         if self.on_reject == "proportional":
-            return torch.multinomial(probs.clamp_min(1e-12), 1).squeeze(-1)
+            # scaled by the row's largest pi, so that only ratios count however small pi is; a row
+            # whose pi all underflowed to 0 has no ratios left and draws uniformly
+            peak = probs.amax(-1, keepdim=True)
+            weights = torch.where(peak > 0, probs / peak, torch.ones_like(probs))
+            return torch.multinomial(weights, 1).squeeze(-1)
         if self.on_reject == "best":
             return probs.argmax(-1)
         return torch.zeros(probs.shape[0], dtype=torch.long, device=probs.device)
