@@ -50,10 +50,11 @@ class StackedQNetwork(nn.Module):
 
     def from_features(self, features: torch.Tensor, value: torch.Tensor | None, actions: torch.Tensor) -> torch.Tensor:
         """``actions: [Nc, B, K, action_dim] -> Q: [Nc, B, K]``."""
-        out = self.advantage.from_features(features, actions).squeeze(-1)
-        if not self.dueling:
-            return out
-        return value.unsqueeze(-1) - self.rho * torch.sigmoid(out)
+        return self._q(value, self.advantage.from_features(features, actions).squeeze(-1))
+
+    def _q(self, value: torch.Tensor | None, out: torch.Tensor) -> torch.Tensor:
+        """Q from the advantage network's output: ``V(s) - rho sigmoid(Ã)`` (3.2.2), or ``out``."""
+        return value.unsqueeze(-1) - self.rho * torch.sigmoid(out) if self.dueling else out
 
     def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """``obs: [Nc, B, obs_dim]``, ``actions: [Nc, B, K, action_dim]`` -> ``[Nc, B, K]``."""
@@ -63,10 +64,7 @@ class StackedQNetwork(nn.Module):
         """``forward`` on candidate-major actions ``[Nc, B, action_dim, K]`` -> ``[Nc, B, K]``, in
         the element-wise form ``torch.compile`` fuses (``stacked.candidate_outputs``)."""
         features, value = self.state_features(obs)
-        out = self.advantage.candidates(features, actions_t)[:, :, 0]
-        if not self.dueling:
-            return out
-        return value.unsqueeze(-1) - self.rho * torch.sigmoid(out)
+        return self._q(value, self.advantage.candidates(features, actions_t)[:, :, 0])
 
 
 class CriticEnsemble(nn.Module):
