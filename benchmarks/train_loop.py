@@ -81,7 +81,12 @@ def main():
     result = {"frames": args.frames, "overrides": overrides, "root": args.root}
     if args.only != "snippet":
         with tempfile.TemporaryDirectory() as tmp:
-            train_overrides = ["env=Pendulum-v1", f"collector.total_frames={args.frames}", "eval.interval=0", *overrides]
+            train_overrides = [
+                "env=Pendulum-v1",
+                f"collector.total_frames={args.frames}",
+                "eval.interval=0",
+                *overrides,
+            ]
             code = TIMING.format(root=args.root) + TRAIN.format(overrides=train_overrides, run_dir=tmp, root=args.root)
             timing = run_variant(code)
         result.update(train_step_ms=timing["step_ms"], train_wall_s=timing["wall_s"])

@@ -112,7 +112,9 @@ class _TinyLinearPi(torch.nn.Module):
 )
 def test_each_fallback_picks_the_candidate_its_name_says(on_reject, mean_a0):
     torch.manual_seed(0)
-    actor = DiscriminatorActor(_TinyLinearPi(), _spec([-1.0, -1.0], [1.0, 1.0]), num_candidates=256, on_reject=on_reject)
+    actor = DiscriminatorActor(
+        _TinyLinearPi(), _spec([-1.0, -1.0], [1.0, 1.0]), num_candidates=256, on_reject=on_reject
+    )
     a0 = actor(TensorDict({"observation": torch.randn(4000, 2)}, [4000]))["action"][:, 0]
     # standard errors: 0.0001 (best), 0.009 (uniform), 0.0075 (proportional); the values 0.05 apart
     assert abs(a0.mean().item() - mean_a0) < 0.03, (on_reject, a0.mean().item())
