@@ -30,7 +30,7 @@ GRIDS = {
     "pendulum": [("Pendulum-v1", "cbdpi", ()), ("Pendulum-v1", "sac", ())],
     # the same CBDPI config with the critic fits in bf16 (precision), against "pendulum"'s fp32
     "pendulum-bf16": [("Pendulum-v1", "cbdpi", ("precision=bf16",))],
-    # Eq. 4's critic learning rate: 1.0 makes the target r + gamma V(s') (README, "Measured")
+    # Eq. 4's critic learning rate: 1.0 makes the target r + gamma V(s') (docs/results.md)
     "pendulum-alpha": [("Pendulum-v1", "cbdpi", ("loss.alpha=1.0",))],
     "mountaincar": [("MountainCarContinuous-v0", "cbdpi", ()), ("MountainCarContinuous-v0", "sac", ())],
     "ablations": [

@@ -18,7 +18,7 @@ and load ``torch.optim.Adam``'s state format, so a run can resume with ``compile
 
 ``autocast``: a dtype (``torch.bfloat16``) to compute the loss and its gradient in under
 ``torch.autocast`` (matmuls in that dtype, accumulating in fp32); parameters, gradients as Adam
-sees them, and the moments stay fp32 (``precision`` in the README).
+sees them, and the moments stay fp32 (``precision``, docs/performance.md).
 """
 
 from __future__ import annotations

@@ -210,7 +210,7 @@ class CBDPILoss(LossModule):
         """``greedy_actions`` and ``q_spread: [Nc, N]``, the max minus the min of the greedy step's Q
         over each state's candidates: how much of the dueling head's range rho (3.2.2) the
         critics use. Near rho, the sigmoid saturates and rho is too small for the rewards;
-        near 0, the critics cannot tell actions apart yet (README, choice 9)."""
+        near 0, the critics cannot tell actions apart yet (docs/algorithm.md, choice 9)."""
         q_b = self.critics.q_b if self.greedy_q == "min" else None
         best, index, low = self.candidates.best_and_min(self.critics.q_a, q_b, obs, candidates)
         greedy = candidates.gather(2, index[..., None, None].expand(*index.shape, 1, candidates.shape[-1]))

@@ -1,7 +1,7 @@
 # @package _global_
-# CPU-sized configuration: learns in ~15k frames on a laptop CPU (README, "Measured").
-# rho: per-step rewards span [-16.3, 0], so rho = 4 saturates the advantage head (open question 9).
-# loss.alpha=1.0 on top reached -200 in a median 10k frames instead of 12k (README, "Measured");
+# CPU-sized configuration: ~20 minutes for 15k frames on a 2-core CPU (docs/results.md).
+# rho: per-step rewards span [-16.3, 0], so rho = 4 saturates the advantage head (docs/algorithm.md, choice 9).
+# loss.alpha=1.0 on top reached -200 in a median 10k frames instead of 12k (docs/results.md, earlier protocol);
 # alpha stays the paper's 0.1 here because the ablations were measured against it.
 env:
   name: Pendulum-v1
