@@ -120,3 +120,25 @@ def test_resuming_batched_envs_starts_new_episodes_with_a_warning(tmp_path):
     assert result.returncode == 0, result.stderr[-3000:]
     assert "cannot be restored mid-episode; resuming with a new episode" in result.stderr
     assert json.loads((run_dir / "summary.json").read_text())["frames"] == 40
+
+
+@pytest.mark.parametrize("algo", ["cbdpi", "sac"])
+def test_an_update_and_acting_create_every_tensor_on_the_agents_device(algo):
+    """The GPU path by construction: with the default device set to ``meta``, a tensor that an
+    update or the actor made without naming the agent's device would land on ``meta`` and fail
+    the first operation that mixes it with the agent's CPU tensors."""
+    from tensordict import TensorDict
+    from torchrl.envs import GymEnv, InitTracker, TransformedEnv
+
+    from cbdpi.agent import make_cbdpi
+
+    env = TransformedEnv(GymEnv("Pendulum-v1"), InitTracker())
+    agent = make_cbdpi(env, ["env=Pendulum-v1", f"algo={algo}", *TINY_RUN], device="cpu")
+    agent.replay_buffer.extend(env.rollout(40, break_when_any_done=False).reshape(-1))
+    batch = agent.updater.sample(agent.replay_buffer)  # TorchRL's sampler is not ours to check
+    observations = TensorDict({"observation": torch.randn(5, 3)}, [5])
+    with torch.device("meta"):
+        metrics = agent.updater.update(batch)
+        action = agent.actor(observations)["action"]
+    assert all(v.device.type == "cpu" for v in metrics.values())
+    assert action.device.type == "cpu" and action.shape == (5, 1)

@@ -296,5 +296,6 @@ def draw_noise(loss: CBDPILoss, num_critics: int, batch_size: int, training_iter
         "stabilize_actions": loss.action_box.sample(t, nc, n),
         "greedy_candidates": loss.action_box.sample(nc, n, loss.num_greedy_samples, candidate_major=True),
         "counter_examples": loss.action_box.sample(nc, n),
-        "actor_order": torch.randperm(nc),
+        # on the host whatever the device: the order of the actor fits is Python control flow
+        "actor_order": torch.randperm(nc, device="cpu"),
     }
