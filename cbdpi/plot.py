@@ -44,6 +44,7 @@ IGNORED_OVERRIDES = (
     "hydra/",
     "logger.",
     "checkpoint.",
+    "eval.interval",  # how often a run is measured, not what it learns
 )
 DEFAULT_FRACTIONS = (0.25, 0.5, 0.75, 1.0)
 DEFAULT_TRAIN_WINDOW = 10  # episodes
