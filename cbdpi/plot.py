@@ -65,6 +65,9 @@ class Run:
     seconds: float | None  # wall time from summary.json (None: run not finished)
     # (env step, return) of every training episode, from the CSV log (empty: not logged as CSV)
     train_episodes: tuple[tuple[float, float], ...] = ()
+    # the env steps the run has reached: summary.json's, or, for a run still in flight, its last
+    # logged step (None: unknown, no limit)
+    frames: float | None = None
 
     def first_train_step_reaching(self, threshold: float) -> int | None:
         """The env step at which the first training episode with return >= ``threshold`` ended."""
@@ -81,7 +84,10 @@ class Run:
         return steps[window - 1 :], means
 
     def smoothed_train_at(self, step: float, window: int = DEFAULT_TRAIN_WINDOW) -> float | None:
-        """The smoothed training return at ``step`` (the last full window ended by then)."""
+        """The smoothed training return at ``step`` (the last full window ended by then); None
+        before the first full window or past the steps the run has reached."""
+        if self.frames is not None and step > self.frames:
+            return None
         steps, values = self.smoothed_train(window)
         index = np.searchsorted(steps, step, side="right") - 1
         return float(values[index]) if index >= 0 else None
@@ -162,6 +168,8 @@ def load_run(run_dir: str | Path) -> Run | None:
     cfg = OmegaConf.load(config_path)
     summary_path = run_dir / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+    if summary.get("interrupted"):  # stopped, maybe resumed since: its CSV logs are the newer record
+        summary = {}
     pairs = sorted(_eval_returns(run_dir, summary, cfg))
     if not pairs:
         _warn(f"{run_dir}: no evaluation returns, skipped")
@@ -170,6 +178,7 @@ def load_run(run_dir: str | Path) -> Run | None:
     overrides = (yaml.safe_load(overrides_path.read_text()) or []) if overrides_path.is_file() else []
     algo = OmegaConf.select(cfg, "algo", default=None) or "cbdpi"  # runs from before the algo switch
     steps, returns = zip(*pairs)
+    train_episodes = tuple(sorted(_csv_log(run_dir, cfg, "train/episode_return")))
     return Run(
         path=run_dir,
         env=str(OmegaConf.select(cfg, "env.name", default="unknown")),
@@ -178,7 +187,8 @@ def load_run(run_dir: str | Path) -> Run | None:
         steps=np.asarray(steps, dtype=float),
         returns=np.asarray(returns, dtype=float),
         seconds=summary.get("seconds"),
-        train_episodes=tuple(sorted(_csv_log(run_dir, cfg, "train/episode_return"))),
+        train_episodes=train_episodes,
+        frames=summary.get("frames", max([steps[-1], *(step for step, _ in train_episodes[-1:])])),
     )
 
 

@@ -1,6 +1,7 @@
 """cbdpi.plot on fabricated run directories with known curves, and the benchmark grid's commands."""
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -206,6 +207,18 @@ def test_smoothed_training_return_and_its_crossings_hand_computed(tmp_path):
     assert seed0.first_smoothed_train_step(-100, window=2) == 600
     assert seed0.first_smoothed_train_step(0, window=2) == 1000
     assert seed0.smoothed_train_at(250, window=2) is None  # no full window yet
+    assert seed0.smoothed_train_at(2000, window=2) == 40 and seed0.smoothed_train_at(2001, window=2) is None
+    in_flight = tmp_path / env / "cbdpi" / "2"  # no summary.json yet: reached its last logged step
+    _make_run(in_flight, "cbdpi", 2, ["algo=cbdpi"], [-100.0], 10, env=env)
+    # what a run stopped by a signal leaves; resumed, it logs on past it: the CSV logs are newer
+    (in_flight / "summary.json").write_text(json.dumps({"interrupted": True, "frames": 100, "eval_returns": []}))
+    (in_flight / "cbdpi_BipedalWalker-v3" / "scalars" / "eval").mkdir(parents=True)
+    (in_flight / "cbdpi_BipedalWalker-v3" / "scalars" / "eval" / "return.csv").write_text("500,-100.0\n")
+    _write_train_episodes(in_flight, env, [(300, -90.0), (700, -70.0)])
+    [running] = [r for r in plot.load_runs([in_flight]) if r.seed == 2]
+    assert running.frames == 700 and running.smoothed_train_at(700, window=2) == -80
+    assert running.smoothed_train_at(701, window=2) is None  # not held past where the run is
+    shutil.rmtree(in_flight)
     [row] = plot.summarize(runs, steps=[600, 900], train_crossings={env: [-100.0, 0.0]}, train_window=2)
     # train @ 600: seed 0 -95, seed 1 -110 (its window ending at 500) -> mean -102.5, std 7.5
     assert row.train_at_steps[600] == pytest.approx((-102.5, 7.5, 2))
