@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 
+import numpy as np
 import torch
 from torch.utils._pytree import tree_map
 
@@ -12,7 +13,13 @@ from cbdpi.errors import NonFiniteLossError
 
 
 def _clone(value):
-    return value.detach().clone() if isinstance(value, torch.Tensor) else copy.deepcopy(value)
+    # tree_map rebuilds every dict, list and tuple; of the leaves only tensors and arrays can
+    # change in place (the rest of a state dict: numbers, strings, None)
+    if isinstance(value, torch.Tensor):
+        return value.detach().clone()
+    if isinstance(value, np.ndarray):
+        return value.copy()
+    return value if isinstance(value, (int, float, str, bool, type(None))) else copy.deepcopy(value)
 
 
 class NonFiniteGuard:
@@ -28,8 +35,10 @@ class NonFiniteGuard:
 
     @staticmethod
     def check(module: torch.nn.Module, num_updates: int) -> None:
-        params = [p for p in module.parameters()]
-        if not params or bool(torch.stack([p.detach().isfinite().all() for p in params]).all()):
+        params = [p.detach() for p in module.parameters()]
+        # one fused pass over all of them: a NaN or inf makes the total norm non-finite (so can
+        # finite values whose norm overflows, which the exact check below then clears)
+        if not params or bool(torch.nn.utils.get_total_norm(params).isfinite()):
             return
         for name, param in module.named_parameters():
             if not bool(param.detach().isfinite().all()):

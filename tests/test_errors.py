@@ -221,8 +221,28 @@ def test_nan_stops_the_run_naming_the_term_and_saves_the_last_good_state(tmp_pat
     assert f"update {state['updater']['num_updates'] + 1}" in str(e.value)
 
 
+def test_the_guard_keeps_a_copy_that_later_updates_do_not_touch():
+    import numpy as np
+
+    weights, moments, generator = torch.ones(3), [torch.zeros(2)], np.arange(4)
+    state = {"w": weights, "optim": {"state": moments, "lr": 0.1, "params": [0, 1]}, "rng": (generator, 7, None)}
+    guard = NonFiniteGuard()
+    guard.remember(state)
+    weights.add_(1)
+    moments[0].add_(1)
+    generator += 1
+    state["optim"]["params"].append(2)
+    kept = guard.last_good
+    assert kept["w"].tolist() == [1, 1, 1] and kept["optim"]["state"][0].tolist() == [0, 0]
+    assert kept["rng"][0].tolist() == [0, 1, 2, 3] and kept["rng"][1:] == (7, None)
+    assert kept["optim"]["params"] == [0, 1] and kept["optim"]["lr"] == 0.1
+
+
 def test_a_non_finite_parameter_is_named():
     net = torch.nn.Sequential(torch.nn.Linear(2, 2), torch.nn.Linear(2, 1))
+    NonFiniteGuard.check(net, 3)
+    with torch.no_grad():
+        net[0].weight.fill_(1e30)  # finite, though its norm overflows fp32: not an error
     NonFiniteGuard.check(net, 3)
     with torch.no_grad():
         net[1].bias.fill_(float("inf"))
