@@ -131,6 +131,10 @@ class Run:
         self.first_frames = self.progress["frames"]
         self.seconds_before = self.progress["seconds"]
         self.update_metrics = {}
+        self.start = time.perf_counter()  # reset by run(): the clock of this process's training
+        self.lines = ProgressLog(
+            cfg.collector.total_frames, self.first_frames, cfg.logger.log_interval, self.seconds_before
+        )
         log.info(
             "%s %s: env %s, algo %s, %s, device %s, precision %s, compile %s, frames %d/%d",
             "resuming" if resume else "starting",
@@ -234,9 +238,9 @@ class Run:
     def run(self) -> dict:
         """Train until ``collector.total_frames`` or a stop signal, then ``finish()``."""
         cfg, progress = self.cfg, self.progress
-        self.start = time.perf_counter()
         frames = progress["frames"]
         pbar = tqdm(total=cfg.collector.total_frames, initial=frames, desc="frames", dynamic_ncols=True, disable=None)
+        self.start = time.perf_counter()
         self.lines = ProgressLog(cfg.collector.total_frames, frames, cfg.logger.log_interval, self.seconds_before)
         failure = None
         try:

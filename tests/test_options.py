@@ -114,3 +114,16 @@ def test_tensorboard_logger_writes_event_files(tmp_path):
     train(_tiny("logger.backend=tensorboard"), str(tmp_path))
     events = list(Path(tmp_path).rglob("events.out.tfevents.*"))
     assert events and events[0].stat().st_size > 0
+
+
+def test_a_run_driven_batch_by_batch_is_the_run_train_py_makes(tmp_path):
+    from cbdpi.run import Run
+
+    cfg = compose_config(["env=Pendulum-v1", *TINY])
+    run = Run(cfg, str(tmp_path))
+    for data in run.collector:
+        run.step(data)
+    summary = run.finish()
+    assert summary["frames"] == 60 and summary["updates"] == 41  # updates from frame 20 on
+    assert [frame for frame, _ in summary["eval_returns"]] == [30, 60]
+    assert (tmp_path / "summary.json").is_file() and (tmp_path / "checkpoints" / "LATEST").is_file()
