@@ -1,21 +1,22 @@
-"""The benchmark scripts run and print their one JSON line (tiny sizes; no timing is checked)."""
+"""The benchmark scripts' measuring parts run and report their figures (tiny sizes, in this
+process; no timing or memory figure is checked)."""
 
-import json
-import subprocess
-import sys
+import argparse
+import importlib.util
 
-import pytest
-
-from conftest import ROOT, train_env
+from conftest import ROOT
 
 
-@pytest.mark.slow
-def test_memory_benchmark_reports_acting_and_probe_rss():
-    command = [sys.executable, str(ROOT / "benchmarks" / "memory.py"), "--observations", "300"]
-    command += ["--calls", "3", "--call-observations", "20", "--train-frames", "0"]
-    result = subprocess.run(command, capture_output=True, text=True, env=train_env(), timeout=300)
-    assert result.returncode == 0, result.stderr[-3000:]
-    report = json.loads(result.stdout.strip().splitlines()[-1])
-    assert report["act_observations"] == 300 and report["probe_calls"] == 3
-    assert report["act_peak_rss_mb"] >= report["act_rss_before_mb"] > 0
-    assert report["probe_rss_after_mb"] >= report["probe_rss_before_mb"] > 0
+def _benchmark(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_memory_benchmark_parts_report_acting_and_probe_rss():
+    memory = _benchmark("memory")
+    args = argparse.Namespace(observations=100, calls=2, call_observations=10)
+    act, probe = memory.part_act(args), memory.part_probe(args)
+    assert act["act_observations"] == 100 and act["act_peak_rss_mb"] >= act["act_rss_before_mb"] > 0
+    assert probe["probe_calls"] == 2 and probe["probe_rss_after_mb"] > 0

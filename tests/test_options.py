@@ -102,11 +102,9 @@ def _tiny(*extra):
 
 @pytest.mark.slow
 def test_updates_per_batch_runs_that_many_updates_per_collected_batch(tmp_path):
-    (tmp_path / "once").mkdir()
-    (tmp_path / "twice").mkdir()
-    once = train(_tiny("logger.backend=none"), str(tmp_path / "once"))
-    twice = train(_tiny("logger.backend=none", "schedule.updates_per_batch=2"), str(tmp_path / "twice"))
-    assert once["updates"] == 41 and twice["updates"] == 82  # frames 20..60, one or two each
+    # one update per batch makes 41 (frames 20..60): test_a_run_driven_batch_by_batch...
+    twice = train(_tiny("logger.backend=none", "schedule.updates_per_batch=2"), str(tmp_path))
+    assert twice["updates"] == 82
 
 
 @pytest.mark.slow
