@@ -24,7 +24,7 @@ def _clone(value):
 
 class NonFiniteGuard:
     """``remember(state)`` before each update keeps a copy of the learning state (networks and
-    optimisers: a few MB, ~1% of an update's time); ``check(loss, num_updates)`` after it raises
+    optimisers: a few MB; ~2 ms, 3% of a Pendulum update); ``check(loss, num_updates)`` after it raises
     ``NonFiniteLossError`` naming the first non-finite parameter; ``last_good`` is the copy to save."""
 
     def __init__(self):
