@@ -51,10 +51,14 @@ runpy.run_path({root!r} + "/train.py", run_name="__main__")
 """
 
 
-def readme_snippet(frames: int, overrides: list[str]) -> str:
+def readme_python_code() -> str:
+    """The Python block of the README's "Using the parts without train.py" section."""
     section = (ROOT / "README.md").read_text().split("## Using the parts without train.py", 1)[1]
-    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
-    code = code.replace('["env=Pendulum-v1"]', repr(["env=Pendulum-v1", *overrides]))
+    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+
+
+def readme_snippet(frames: int, overrides: list[str]) -> str:
+    code = readme_python_code().replace('["env=Pendulum-v1"]', repr(["env=Pendulum-v1", *overrides]))
     return code.replace("total_frames=15_000", f"total_frames={frames}")
 
 

@@ -128,13 +128,9 @@ class Run:
         self.guard, self.stop = NonFiniteGuard(), StopRequest()
         self.saved_at_frame = None  # the frame of the newest checkpoint this process wrote
         self.interrupted = False
-        self.first_frames = self.progress["frames"]
         self.seconds_before = self.progress["seconds"]
         self.update_metrics = {}
-        self.start = time.perf_counter()  # reset by run(): the clock of this process's training
-        self.lines = ProgressLog(
-            cfg.collector.total_frames, self.first_frames, cfg.logger.log_interval, self.seconds_before
-        )
+        self.start_clock()  # again in run(): the clock of this process's training
         log.info(
             "%s %s: env %s, algo %s, %s, device %s, precision %s, compile %s, frames %d/%d",
             "resuming" if resume else "starting",
@@ -173,6 +169,15 @@ class Run:
             )
         if saved["eval_env"] is not None:
             restore_rng_only(self.eval_env, saved["eval_env"])
+
+    def start_clock(self) -> None:
+        """Time this process's training (``perf/env_steps_per_s``) and its progress lines from now
+        and the current frame on."""
+        cfg = self.cfg
+        self.start, self.first_frames = time.perf_counter(), self.progress["frames"]
+        self.lines = ProgressLog(
+            cfg.collector.total_frames, self.first_frames, cfg.logger.log_interval, self.seconds_before
+        )
 
     def learning_state(self) -> dict:
         return {"loss": self.loss.state_dict(), "updater": self.updater.state_dict(), "rng": rng_state()}
@@ -240,8 +245,7 @@ class Run:
         cfg, progress = self.cfg, self.progress
         frames = progress["frames"]
         pbar = tqdm(total=cfg.collector.total_frames, initial=frames, desc="frames", dynamic_ncols=True, disable=None)
-        self.start = time.perf_counter()
-        self.lines = ProgressLog(cfg.collector.total_frames, frames, cfg.logger.log_interval, self.seconds_before)
+        self.start_clock()
         failure = None
         try:
             with self.stop, logging_redirect_tqdm():  # log lines print above the bar, not through it

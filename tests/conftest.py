@@ -1,3 +1,4 @@
+import importlib.util
 import os
 import subprocess
 import sys
@@ -34,6 +35,15 @@ def _seed():
 # ------------------------------------------------------------------ train.py, end to end
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # `from train import train` in the tests
+
+
+def load_benchmark(name: str):
+    """The module of ``benchmarks/<name>.py`` (a script folder, not a package)."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
 
 # The real configs with everything made tiny: a run of a few seconds on 2 cores.
 TINY = [

@@ -1,27 +1,20 @@
 """The README's Python snippet runs (shortened) on the fast path train.py uses, with no warning."""
 
-import re
 import warnings
 
 import pytest
 
 from cbdpi.algo.fit import AdamFit
-from conftest import ROOT, TINY
+from conftest import TINY, load_benchmark
 
 # the sizes of TINY, without its compile=false: the snippet must get the compiled path
 SIZES = ("critics", "replay_buffer", "schedule", "loss", "actor", "network", "collector.init_random_frames")
 SMALL = [o for o in TINY if o.split("=")[0].startswith(SIZES)]
 
 
-def _readme_snippet() -> str:
-    readme = (ROOT / "README.md").read_text()
-    section = readme.split("## Using the parts without train.py", 1)[1]
-    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
-
-
 @pytest.mark.slow
 def test_readme_snippet_runs_on_the_fast_path_without_warnings():
-    code = _readme_snippet()
+    code = load_benchmark("train_loop").readme_python_code()  # the benchmark times this code
     assert 'make_cbdpi(env, ["env=Pendulum-v1"])' in code and "total_frames=15_000" in code
     code = code.replace('["env=Pendulum-v1"]', repr(["env=Pendulum-v1", *SMALL]))
     code = code.replace("total_frames=15_000, init_random_frames=1000", "total_frames=60, init_random_frames=20")

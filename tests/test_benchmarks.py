@@ -2,20 +2,12 @@
 process; no timing or memory figure is checked)."""
 
 import argparse
-import importlib.util
 
-from conftest import ROOT
-
-
-def _benchmark(name: str):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from conftest import load_benchmark
 
 
 def test_memory_benchmark_parts_report_acting_and_probe_rss():
-    memory = _benchmark("memory")
+    memory = load_benchmark("memory")
     args = argparse.Namespace(observations=100, calls=2, call_observations=10)
     act, probe = memory.part_act(args), memory.part_probe(args)
     assert act["act_observations"] == 100 and act["act_peak_rss_mb"] >= act["act_rss_before_mb"] > 0
