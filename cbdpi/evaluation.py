@@ -16,8 +16,18 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 
 @torch.no_grad()
-def evaluate(env: EnvBase, policy, episodes: int, seed: int | None = None, max_steps: int = 100_000) -> float:
+def evaluate(
+    env: EnvBase,
+    policy,
+    episodes: int,
+    seed: int | None = None,
+    max_steps: int = 100_000,
+    policy_device: torch.device | str | None = None,
+) -> float:
     """Mean undiscounted return of ``episodes`` deterministic episodes (each at most ``max_steps``).
+
+    ``policy_device``: where ``policy`` runs, if not the env's device (each step's observation
+    goes there, its action comes back).
 
     ``seed``: re-seed ``env`` and torch with it first (the fixed evaluation protocol above);
     None plays on from wherever the env's generator is.
@@ -28,22 +38,24 @@ def evaluate(env: EnvBase, policy, episodes: int, seed: int | None = None, max_s
     999 steps each, grew the process to 11 GB).
     """
     if seed is None:
-        return _episodes(env, policy, episodes, max_steps)
+        return _episodes(env, policy, episodes, max_steps, policy_device)
     cuda = list(range(torch.cuda.device_count())) if torch.cuda.is_initialized() else []
     with torch.random.fork_rng(devices=cuda):
         torch.manual_seed(seed)
         env.set_seed(seed)
-        return _episodes(env, policy, episodes, max_steps)
+        return _episodes(env, policy, episodes, max_steps, policy_device)
 
 
-def _episodes(env: EnvBase, policy, episodes: int, max_steps: int) -> float:
+def _episodes(env: EnvBase, policy, episodes: int, max_steps: int, policy_device) -> float:
+    moves = policy_device is not None and torch.device(policy_device) != torch.device(env.device or "cpu")
     returns = []
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(episodes):
             td = env.reset()
             total = 0.0
             for _ in range(max_steps):
-                td = env.step(policy(td))
+                td = policy(td.to(policy_device)).to(env.device) if moves else policy(td)
+                td = env.step(td)
                 total += float(td["next", "reward"].sum())
                 if bool(td["next", "done"].any()):
                     break

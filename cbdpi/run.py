@@ -197,7 +197,11 @@ class Run:
 
     def evaluate(self) -> float:
         self.progress["last_eval"] = evaluate(
-            self.eval_env, self.actor, self.cfg.eval.episodes, seed=self.cfg.seed + EVAL_SEED_OFFSET
+            self.eval_env,
+            self.actor,
+            self.cfg.eval.episodes,
+            seed=self.cfg.seed + EVAL_SEED_OFFSET,
+            policy_device=self.device,
         )
         self.progress["eval_returns"].append([self.progress["frames"], self.progress["last_eval"]])
         return self.progress["last_eval"]

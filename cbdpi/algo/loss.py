@@ -236,10 +236,12 @@ class CBDPILoss(LossModule):
 
     # ------------------------------------------------------------------------------ TorchRL API
     def batch_tensors(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
-        """Read a ``[Nc, N]`` (or ``[N]``: shared by all critics) batch with ``tensor_keys``."""
+        """Read a ``[Nc, N]`` (or ``[N]``: shared by all critics) batch with ``tensor_keys``, on the
+        loss's device."""
         keys = self.tensor_keys
         if batch.ndim == 1:
             batch = batch.expand(self.num_critics, *batch.shape)
+        batch = batch.to(self.action_box.low.device)  # the replay buffer stores on the host
         return {
             "obs": batch[keys.observation].float(),
             "action": batch[keys.action].float(),

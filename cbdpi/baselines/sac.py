@@ -100,8 +100,8 @@ class SACUpdater:
         return replay_buffer.sample(self.batch_size)
 
     def update(self, batch: TensorDictBase) -> TensorDict:
-        """One gradient step on ``batch``; returns the scalar metrics (detached)."""
-        loss_td = self.loss(batch)
+        """One gradient step on ``batch`` (moved to the loss's device); returns the scalar metrics (detached)."""
+        loss_td = self.loss(batch.to(self.loss.log_alpha.device))
         self._check_finite(loss_td)
         # actor loss uses detached critic params, the critic target is computed without gradient
         # and the alpha loss uses a detached log-prob: one backward gives each its own gradient
