@@ -1,8 +1,8 @@
 # @package _global_
 # CPU-sized configuration: ~20 minutes for 15k frames on a 2-core CPU (docs/results.md).
 # rho: per-step rewards span [-16.3, 0], so rho = 4 saturates the advantage head (docs/algorithm.md, choice 9).
-# loss.alpha=1.0 on top reached -200 in a median 10k frames instead of 12k (docs/results.md, earlier protocol);
-# alpha stays the paper's 0.1 here because the ablations were measured against it.
+# loss.alpha: the paper's 0.1. With 1.0 CBDPI learned earlier (5k-9k frames) but was level from 10k frames
+# on (3 seeds each, docs/results.md).
 env:
   name: Pendulum-v1
   constructor: torchrl.envs.GymEnv
