@@ -344,7 +344,7 @@ def _mean_cell(cell: tuple[float, float, int] | None, seeds: int) -> str:
 
 
 def _median_cell(steps: Sequence[int], seeds: int) -> str:
-    median = "–" if not steps else _fmt(float(statistics.median(steps)))
+    median = "–" if not steps else f"{statistics.median(steps):.0f}"  # an env step: no half steps
     return f"{median} ({len(steps)}/{seeds})"
 
 

@@ -57,7 +57,17 @@ def test_two_training_iterations_swap_twice_and_train_both_slots():
     loss = make_loss(num_critics=NC)
     before = copy.deepcopy(loss)
     updater = CBDPIUpdater(loss, batch_size=N, training_iterations=2)
-    updater.update(_batch())
+    fit_losses = []
+    for i, fit in enumerate(updater.critic_fits):
+
+        def recording(*data, steps, fit=fit):
+            fit_losses.append(fit(*data, steps=steps))
+            return fit_losses[-1]
+
+        updater.critic_fits[i] = recording
+    metrics = updater.update(_batch())
+    assert len(fit_losses) == 2  # the loss reported is both networks' mean, not the last one's
+    torch.testing.assert_close(metrics["loss_critic"], (fit_losses[0] + fit_losses[1]) / 2 / NC)
     assert int(loss.critics.a_slot) == int(before.critics.a_slot)  # swapped twice
     for slot, old in zip(loss.critics.slots, before.critics.slots, strict=True):
         assert not torch.equal(slot.advantage.w_input, old.advantage.w_input)  # each slot was Q^A once

@@ -105,6 +105,7 @@ class CBDPIUpdater:
             )
 
         # All critics at once: N_t iterations of swap, Eq. 4 (+ 3.2.1), gradient steps.
+        critic_losses, executed_targets = [], []
         for t in range(self.training_iterations):
             loss.critics.swap()
             with record_function("cbdpi.critic_targets"):
@@ -119,9 +120,11 @@ class CBDPIUpdater:
                 )
             critic_fit = self.critic_fits[int(loss.critics.a_slot)]
             with record_function("cbdpi.critic_fits"):
-                critic_loss = critic_fit(obs, actions, targets, steps=self.critic_gradient_steps)
-        metrics["loss_critic"] = critic_loss / nc
-        metrics["q_target_executed"] = targets[..., 0].mean()
+                critic_losses.append(critic_fit(obs, actions, targets, steps=self.critic_gradient_steps))
+            executed_targets.append(targets[..., 0].mean())
+        # means over the N_t iterations, so that both networks of every critic are reported
+        metrics["loss_critic"] = torch.stack(critic_losses).mean() / nc
+        metrics["q_target_executed"] = torch.stack(executed_targets).mean()
 
         # The actor: greedy actions of every critic (3.3), then Eq. 5 fits.
         with record_function("cbdpi.greedy"):
