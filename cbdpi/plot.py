@@ -11,7 +11,9 @@ seed, Hydra, logging, threads, compile, checkpoint or run-length settings), so t
 setting group together: ``cbdpi``, ``cbdpi network.dueling=false``, ``sac``. Curves and table
 give the deterministic evaluation return, mean and std (over seeds, ddof=0), per env and label,
 and the training episodes' return smoothed over a trailing window of episodes (``--train-window``,
-x = the env step at which each episode ended), the paper's Figure 1 quantity.
+x = the env step at which each episode ended), the paper's Figure 1 quantity, and the share of
+those episodes that the env ended before its time limit (a fall, a crash, a goal reached): what
+tells "stopped falling" from "falls less badly" where returns alone cannot.
 """
 
 from __future__ import annotations
@@ -68,6 +70,9 @@ class Run:
     # the env steps the run has reached: summary.json's, or, for a run still in flight, its last
     # logged step (None: unknown, no limit)
     frames: float | None = None
+    # (env step, 1.0 or 0.0) of every training episode: ended by the env rather than by its time
+    # limit (empty: neither logged nor derivable, see ``_terminations``)
+    train_terminated: tuple[tuple[float, float], ...] = ()
 
     def first_train_step_reaching(self, threshold: float) -> int | None:
         """The env step at which the first training episode with return >= ``threshold`` ended."""
@@ -77,18 +82,22 @@ class Run:
         """(env steps, returns): the mean of each run of ``window`` consecutive training episodes,
         at the step the last of them ended; full windows only, so one lucky early episode cannot
         make the curve cross a threshold."""
-        if len(self.train_episodes) < window:
-            return np.empty(0), np.empty(0)
-        steps, values = np.asarray(self.train_episodes, dtype=float).T
-        means = np.convolve(values, np.ones(window) / window, mode="valid")
-        return steps[window - 1 :], means
+        return _trailing_means(self.train_episodes, window)
 
     def smoothed_train_at(self, step: float, window: int = DEFAULT_TRAIN_WINDOW) -> float | None:
         """The smoothed training return at ``step`` (the last full window ended by then); None
         before the first full window or past the steps the run has reached."""
+        return self._at(self.smoothed_train(window), step)
+
+    def terminated_share_at(self, step: float, window: int = DEFAULT_TRAIN_WINDOW) -> float | None:
+        """The share of the last ``window`` training episodes ended by ``step`` that the env ended
+        before its time limit; None as for ``smoothed_train_at``, or when not known."""
+        return self._at(_trailing_means(self.train_terminated, window), step)
+
+    def _at(self, curve: tuple[np.ndarray, np.ndarray], step: float) -> float | None:
         if self.frames is not None and step > self.frames:
             return None
-        steps, values = self.smoothed_train(window)
+        steps, values = curve
         index = np.searchsorted(steps, step, side="right") - 1
         return float(values[index]) if index >= 0 else None
 
@@ -108,6 +117,15 @@ class Run:
         """The first evaluation step whose return is >= ``threshold`` (None: never)."""
         hits = np.nonzero(self.returns >= threshold)[0]
         return int(self.steps[hits[0]]) if len(hits) else None
+
+
+def _trailing_means(series: Sequence[tuple[float, float]], window: int) -> tuple[np.ndarray, np.ndarray]:
+    """(steps, means) of each run of ``window`` consecutive ``(step, value)`` rows, at the step of
+    the last of them; full windows only."""
+    if len(series) < window:
+        return np.empty(0), np.empty(0)
+    steps, values = np.asarray(series, dtype=float).T
+    return steps[window - 1 :], np.convolve(values, np.ones(window) / window, mode="valid")
 
 
 def _warn(message: str) -> None:
@@ -151,6 +169,42 @@ def _csv_log(run_dir: Path, cfg, name: str) -> list[tuple[float, float]]:
     return []
 
 
+def _time_limit(cfg) -> int | None:
+    """The training env's episode limit in steps: ``env.max_episode_steps`` and, for a Gymnasium
+    env, its registered limit, whichever ends an episode first (None: unknown)."""
+    limits = [OmegaConf.select(cfg, "env.max_episode_steps", default=None)]
+    name = OmegaConf.select(cfg, "env.name", default=None)
+    if "gym" in str(OmegaConf.select(cfg, "env.constructor", default="")).lower() and name:
+        try:
+            import gymnasium
+
+            limits.append(gymnasium.spec(name).max_episode_steps)
+        except Exception:  # not registered here: the limit stays unknown
+            pass
+    limits = [int(limit) for limit in limits if limit]
+    return min(limits) if limits else None
+
+
+def _terminations(run_dir: Path, cfg, train_episodes) -> tuple[tuple[float, float], ...]:
+    """Per training episode, whether the env ended it: train.py's ``train/episode_terminated``, or,
+    for runs that did not log it, derived from the episodes' end steps: with one env and one frame
+    per collected batch, consecutive end steps differ by an episode's length, and an episode
+    shorter than the time limit was ended by the env."""
+    logged = _csv_log(run_dir, cfg, "train/episode_terminated")
+    if logged:
+        return tuple(sorted(logged))
+    one_by_one = all(
+        OmegaConf.select(cfg, key, default=None) == 1
+        for key in ("env.num_envs", "collector.frames_per_batch", "collector.num_collectors")
+    )
+    limit = _time_limit(cfg) if one_by_one and train_episodes else None
+    if limit is None:
+        return ()
+    ends = [step for step, _ in train_episodes]
+    lengths = np.diff([0.0, *ends])
+    return tuple((end, float(length < limit)) for end, length in zip(ends, lengths, strict=True))
+
+
 def _eval_returns(run_dir: Path, summary: dict, cfg) -> list[tuple[float, float]]:
     pairs = summary.get("eval_returns") or _csv_log(run_dir, cfg, "eval/return")  # CSV: unfinished run
     return [(float(s), float(r)) for s, r in pairs if r is not None and math.isfinite(float(r))]
@@ -188,6 +242,7 @@ def load_run(run_dir: str | Path) -> Run | None:
         returns=np.asarray(returns, dtype=float),
         seconds=summary.get("seconds"),
         train_episodes=train_episodes,
+        train_terminated=_terminations(run_dir, cfg, train_episodes),
         frames=summary.get("frames", max([steps[-1], *(step for step, _ in train_episodes[-1:])])),
     )
 
@@ -262,6 +317,8 @@ class Row:
     # the steps at which the seeds that crossed it first did
     train_at_steps: dict[int, tuple[float, float, int] | None] | None = None
     crossings: dict[float, tuple[int, ...]] | None = None
+    # share of the smoothing window's training episodes ended by the env: step -> (mean, std, seeds)
+    terminated_at_steps: dict[int, tuple[float, float, int] | None] | None = None
 
 
 def summarize(
@@ -290,10 +347,7 @@ def summarize(
     for (env, label), group in group_runs(runs).items():
         chosen = per_env.get(env) or per_env.get(None)
         env_steps = list(chosen) if chosen else default_steps([r for r in runs if r.env == env])
-        at_steps = {}
-        for step in env_steps:
-            values = [v for v in (r.value_at(step) for r in group) if v is not None]
-            at_steps[step] = (float(np.mean(values)), float(np.std(values)), len(values)) if values else None
+        at_steps = {step: _cell(r.value_at(step) for r in group) for step in env_steps}
         threshold = thresholds.get(env)
         reached = []
         if threshold is not None:
@@ -305,12 +359,13 @@ def summarize(
             train_reached = tuple(
                 s for s in (r.first_train_step_reaching(train_threshold) for r in group) if s is not None
             )
-        train_at_steps = crossings = None
+        train_at_steps = crossings = terminated_at_steps = None
         if env in train_crossings:
-            train_at_steps = {}
-            for step in env_steps:
-                values = [v for v in (r.smoothed_train_at(step, train_window) for r in group) if v is not None]
-                train_at_steps[step] = (float(np.mean(values)), float(np.std(values)), len(values)) if values else None
+            train_at_steps = {step: _cell(r.smoothed_train_at(step, train_window) for r in group) for step in env_steps}
+            if any(r.train_terminated for r in group):
+                terminated_at_steps = {
+                    step: _cell(r.terminated_share_at(step, train_window) for r in group) for step in env_steps
+                }
             crossings = {
                 value: tuple(
                     s for s in (r.first_smoothed_train_step(value, train_window) for r in group) if s is not None
@@ -331,9 +386,23 @@ def summarize(
                 train_reached=train_reached,
                 train_at_steps=train_at_steps,
                 crossings=crossings,
+                terminated_at_steps=terminated_at_steps,
             )
         )
     return rows
+
+
+def _cell(values: Iterable[float | None]) -> tuple[float, float, int] | None:
+    """(mean, std, count) of the values that are not None; None if there are none."""
+    values = [v for v in values if v is not None]
+    return (float(np.mean(values)), float(np.std(values)), len(values)) if values else None
+
+
+def _percent_cell(cell: tuple[float, float, int] | None, seeds: int) -> str:
+    if cell is None:
+        return "–"
+    mean, std, n = cell
+    return f"{100 * mean:.0f}% ± {100 * std:.0f}" + (f" ({n}/{seeds})" if n < seeds else "")
 
 
 def _mean_cell(cell: tuple[float, float, int] | None, seeds: int) -> str:
@@ -356,7 +425,8 @@ def format_table(rows: Sequence[Row], train_window: int = DEFAULT_TRAIN_WINDOW) 
         "seeds that reached it, (reached/seeds). First training episode ≥ X: median env step at which "
         "the first training episode with that return ended, over the seeds that had one. Training return "
         f"(where shown): the mean of {train_window} consecutive training episodes, at the step the last "
-        "of them ended; 'train ≥ X': median first step at which it is ≥ X, (crossed/seeds).",
+        "of them ended; 'train ≥ X': median first step at which it is ≥ X, (crossed/seeds); 'ended "
+        "early': the share of those episodes the env ended before its time limit (a fall, a crash, a goal).",
     ]
     for env in sorted({row.env for row in rows}):
         env_rows = [row for row in rows if row.env == env]
@@ -365,8 +435,10 @@ def format_table(rows: Sequence[Row], train_window: int = DEFAULT_TRAIN_WINDOW) 
         header = ["label", "seeds", *[f"eval @ {s}" for s in steps]]
         crossing_values = sorted({v for row in env_rows for v in (row.crossings or {})})
         with_train = any(row.train_at_steps is not None for row in env_rows)
+        with_terminated = any(row.terminated_at_steps is not None for row in env_rows)
         if with_train:
             header += [f"train @ {s}" for s in steps]
+            header += [f"ended early @ {s}" for s in steps] if with_terminated else []
             header += [f"train ≥ {_fmt(v)}" for v in crossing_values]
         if threshold is not None:
             header.append(f"steps to ≥ {_fmt(threshold)}")
@@ -381,6 +453,9 @@ def format_table(rows: Sequence[Row], train_window: int = DEFAULT_TRAIN_WINDOW) 
             if with_train:
                 train_at = row.train_at_steps or {}
                 cells += [_mean_cell(train_at.get(step), row.seeds) for step in steps]
+                if with_terminated:
+                    terminated_at = row.terminated_at_steps or {}
+                    cells += [_percent_cell(terminated_at.get(step), row.seeds) for step in steps]
                 cells += [_median_cell((row.crossings or {}).get(v, ()), row.seeds) for v in crossing_values]
             if threshold is not None:
                 cells.append(_median_cell(row.reached, row.seeds))

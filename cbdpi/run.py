@@ -218,6 +218,9 @@ class Run:
         if done.any():
             progress["last_return"] = data["next", "episode_reward"][done].mean().item()
             metrics["train/episode_return"] = progress["last_return"]
+            # ended by the env (a fall, a goal) or by the time limit: returns alone cannot tell
+            metrics["train/episode_terminated"] = data["next", "terminated"].squeeze(-1)[done].float().mean().item()
+            metrics["train/episode_length"] = data["next", "step_count"].squeeze(-1)[done].float().mean().item()
         learning = frames >= cfg.collector.init_random_frames and len(self.replay_buffer) >= updater.batch_size
         if learning:
             self.lines.first_update_starts(frames, self.compiled)

@@ -135,3 +135,22 @@ def test_a_run_driven_batch_by_batch_is_the_run_train_py_makes(tmp_path):
     assert summary["frames"] == 60 and summary["updates"] == 41  # updates from frame 20 on
     assert [frame for frame, _ in summary["eval_returns"]] == [30, 60]
     assert (tmp_path / "summary.json").is_file() and (tmp_path / "checkpoints" / "LATEST").is_file()
+
+
+def test_training_episodes_log_their_length_and_whether_the_env_ended_them(tmp_path):
+    from cbdpi.run import Run
+
+    run = Run(_tiny("logger.backend=none", "env.max_episode_steps=15"), str(tmp_path))
+    ends = []
+    for data in run.collector:
+        metrics = run.step(data)
+        if "train/episode_return" in metrics:
+            ends.append((run.progress["frames"], metrics["train/episode_length"], metrics["train/episode_terminated"]))
+    # Pendulum never terminates: every episode is cut by the 15-step limit
+    assert ends == [(15, 15.0, 0.0), (30, 15.0, 0.0), (45, 15.0, 0.0), (60, 15.0, 0.0)]
+    data = data.clone()  # an episode the env ended at its 7th step
+    data["next", "terminated"][:] = True
+    data["next", "done"][:] = True
+    data["next", "step_count"][:] = 7
+    metrics = run.step(data)
+    assert metrics["train/episode_terminated"] == 1.0 and metrics["train/episode_length"] == 7.0

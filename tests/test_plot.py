@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from omegaconf import OmegaConf
 
 from cbdpi import plot
 from conftest import ROOT
@@ -232,3 +233,40 @@ def test_smoothed_training_return_and_its_crossings_hand_computed(tmp_path):
     assert png.stat().st_size > 0
     with pytest.raises(SystemExit):
         plot.main([str(tmp_path), "--out", str(png), "--train-window", "0"])
+
+
+def test_share_of_episodes_the_env_ended_logged_or_derived_from_episode_lengths(tmp_path):
+    env = "BipedalWalker-v3"
+    one_by_one = {"num_envs": 1, "max_episode_steps": 100}
+    # seed 0 did not log it: episodes end at 100, 200, 230, 260 -> lengths 100, 100, 30, 30 ->
+    # ended by the env (shorter than the 100-step limit): no, no, yes, yes
+    derived = tmp_path / env / "cbdpi" / "0"
+    _make_run(derived, "cbdpi", 0, ["algo=cbdpi"], [-100.0, -90.0], 10, env=env)
+    config = yaml.safe_load((derived / "config.yaml").read_text())
+    config["env"].update(one_by_one)
+    config["collector"] = {"frames_per_batch": 1, "num_collectors": 1}
+    (derived / "config.yaml").write_text(yaml.safe_dump(config))
+    _write_train_episodes(derived, env, [(100, -50.0), (200, -40.0), (230, -120.0), (260, -110.0)])
+    # seed 1 logged it (train.py's train/episode_terminated), which wins over any derivation
+    logged = tmp_path / env / "cbdpi" / "1"
+    _make_run(logged, "cbdpi", 1, ["algo=cbdpi"], [-100.0, -90.0], 10, env=env)
+    _write_train_episodes(logged, env, [(100, -50.0), (130, -120.0)])
+    (logged / f"cbdpi_{env}" / "scalars" / "train" / "episode_terminated.csv").write_text("100,0.0\n130,1.0\n")
+    runs = {run.seed: run for run in plot.load_runs([tmp_path])}
+    assert [ended for _, ended in runs[0].train_terminated] == [0.0, 0.0, 1.0, 1.0]
+    assert runs[1].train_terminated == ((100.0, 0.0), (130.0, 1.0))
+    assert runs[0].terminated_share_at(230, window=2) == 0.5 and runs[0].terminated_share_at(260, window=2) == 1.0
+    [row] = plot.summarize(list(runs.values()), steps=[200, 260], train_crossings={env: [-100.0]}, train_window=2)
+    assert row.terminated_at_steps[200] == pytest.approx((0.25, 0.25, 2))  # seed 0: 0, seed 1: 0.5
+    assert row.terminated_at_steps[260] == pytest.approx((0.75, 0.25, 2))  # 1 and 0.5
+    table = plot.format_table([row], train_window=2)
+    assert "| ended early @ 200 | ended early @ 260 |" in table and "| 25% ± 25 | 75% ± 25 |" in table
+    # several envs per collector: episode lengths cannot be read off the end steps, so no column
+    config["env"]["num_envs"] = 4
+    (derived / "config.yaml").write_text(yaml.safe_dump(config))
+    assert plot.load_run(derived).train_terminated == ()
+    # a registered Gymnasium env without its own limit in the config: the registry's (1600 steps)
+    cfg = OmegaConf.create({"env": {"name": env, "constructor": "torchrl.envs.GymEnv", "max_episode_steps": None}})
+    assert plot._time_limit(cfg) == 1600
+    cfg.env.max_episode_steps = 500
+    assert plot._time_limit(cfg) == 500
