@@ -492,7 +492,15 @@ def _band(ax, steps, mean, std, label):
 def mean_train_curve(runs: Sequence[Run], window: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """Steps, mean and std over runs of the smoothed training return (step-wise: each run's last
     full window at each step), on the union of their episode-end steps they all cover."""
-    curves = [r.smoothed_train(window) for r in runs]
+    return _mean_stepwise([r.smoothed_train(window) for r in runs])
+
+
+def mean_terminated_curve(runs: Sequence[Run], window: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """``mean_train_curve`` of the share of training episodes the env ended before its time limit."""
+    return _mean_stepwise([_trailing_means(r.train_terminated, window) for r in runs])
+
+
+def _mean_stepwise(curves) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     if any(len(steps) == 0 for steps, _ in curves):
         return None
     lo, hi = max(steps[0] for steps, _ in curves), min(steps[-1] for steps, _ in curves)
@@ -510,7 +518,8 @@ def plot_curves(
 ) -> Path:
     """One column per env, one line per label (mean ± std band over seeds): the deterministic
     evaluation return on top and, where training episodes were logged, the smoothed training
-    return below."""
+    return below it and, where it is known for every run, the share of those episodes the env
+    ended before its time limit."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -518,7 +527,8 @@ def plot_curves(
     groups = group_runs(runs)
     envs = sorted({env for env, _ in groups})
     with_train = any(run.train_episodes for run in runs)
-    rows = 2 if with_train else 1
+    with_terminated = with_train and all(run.train_terminated for run in runs)
+    rows = 1 + with_train + with_terminated
     fig = Figure(figsize=(6 * len(envs), 4.5 * rows))
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, len(envs), squeeze=False)
@@ -533,6 +543,10 @@ def plot_curves(
                 curve = mean_train_curve(group, train_window)
                 if curve is not None:
                     _band(axes[1][column], *curve, name)
+            if with_terminated:
+                curve = mean_terminated_curve(group, train_window)
+                if curve is not None:
+                    _band(axes[2][column], *curve, name)
         if env in thresholds:
             eval_ax.axhline(thresholds[env], color="grey", linestyle="--", linewidth=1)
         eval_ax.set_title(env)
@@ -541,6 +555,10 @@ def plot_curves(
         if with_train:
             axes[1][column].set_ylabel(f"training return ({train_window}-episode mean)")
             panels.append(axes[1][column])
+        if with_terminated:
+            axes[2][column].set_ylabel(f"share ended before the time limit\n({train_window}-episode mean)")
+            axes[2][column].set_ylim(-0.05, 1.05)
+            panels.append(axes[2][column])
         for ax in panels:
             ax.set_xlabel("env steps")
             ax.grid(alpha=0.3)

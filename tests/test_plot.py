@@ -256,6 +256,8 @@ def test_share_of_episodes_the_env_ended_logged_or_derived_from_episode_lengths(
     assert [ended for _, ended in runs[0].train_terminated] == [0.0, 0.0, 1.0, 1.0]
     assert runs[1].train_terminated == ((100.0, 0.0), (130.0, 1.0))
     assert runs[0].terminated_share_at(230, window=2) == 0.5 and runs[0].terminated_share_at(260, window=2) == 1.0
+    steps, mean, std = plot.mean_terminated_curve([runs[0]], window=2)  # the figure's third panel
+    assert steps.tolist() == [200, 230, 260] and mean.tolist() == [0.0, 0.5, 1.0] and std.tolist() == [0, 0, 0]
     [row] = plot.summarize(list(runs.values()), steps=[200, 260], train_crossings={env: [-100.0]}, train_window=2)
     assert row.terminated_at_steps[200] == pytest.approx((0.25, 0.25, 2))  # seed 0: 0, seed 1: 0.5
     assert row.terminated_at_steps[260] == pytest.approx((0.75, 0.25, 2))  # 1 and 0.5
