@@ -1,12 +1,13 @@
 """The installed package: a non-editable ``pip install .`` must carry every subpackage."""
 
-import tomllib
+import pytest
 from setuptools import find_packages
 
 from conftest import ROOT
 
 
 def test_the_package_list_covers_every_python_folder_under_cbdpi():
+    tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
     packages = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
     if isinstance(packages, list):  # listed by name
         packaged = set(packages)
