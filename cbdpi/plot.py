@@ -1,6 +1,6 @@
 """Learning curves and a results table from train.py run directories.
 
-    python -m cbdpi.plot RUN_DIRS... --out docs/curves.png --table docs/results.md \\
+    python -m cbdpi.plot RUN_DIRS... --out docs/curves.png --table docs/table.md \\
         --threshold Pendulum-v1=-200 --steps 5000,10000,15000 \\
         --steps MountainCarContinuous-v0=5000,20000 --train-threshold MountainCarContinuous-v0=0
 

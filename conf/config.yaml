@@ -89,7 +89,7 @@ eval:
 checkpoint:
   interval: 50_000       # frames between checkpoints (0: only at the end and on SIGINT/SIGTERM)
 
-sac:                     # the Soft Actor-Critic baseline (algo=sac, cbdpi/sac.py); cbdpi ignores it
+sac:                     # the Soft Actor-Critic baseline (algo=sac, cbdpi/baselines/sac.py); cbdpi ignores it
   hidden: [256, 256]     # actor and each critic: 2 hidden layers of 256 (4.2), ReLU
   lr: 1.0e-4             # Adam, one per actor / critics / entropy coefficient
   gamma: 0.99

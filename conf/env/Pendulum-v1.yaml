@@ -1,5 +1,5 @@
 # @package _global_
-# CPU-sized configuration: ~20 minutes for 15k frames on a 2-core CPU (docs/results.md).
+# CPU-sized configuration: ~20 minutes for 15k frames on an idle 2-core CPU (docs/performance.md).
 # rho: per-step rewards span [-16.3, 0], so rho = 4 saturates the advantage head (docs/algorithm.md, choice 9).
 # loss.alpha: the paper's 0.1. With 1.0 CBDPI learned earlier (5k-9k frames) but was level from 10k frames
 # on (3 seeds each, docs/results.md).
