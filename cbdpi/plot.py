@@ -276,14 +276,32 @@ def group_runs(runs: Iterable[Run]) -> dict[tuple[str, str], list[Run]]:
     return groups
 
 
-def mean_curve(runs: Sequence[Run]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def mean_curve(runs: Sequence[Run], beyond: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """Steps, mean and std over runs, on the union of their evaluation steps within the range all
-    of them cover (linear interpolation between evaluations; exact where the steps are shared)."""
-    lo, hi = max(r.steps[0] for r in runs), min(r.steps[-1] for r in runs)
-    steps = np.unique(np.concatenate([r.steps for r in runs]))
-    steps = steps[(steps >= lo) & (steps <= hi)]
-    values = np.stack([np.interp(steps, r.steps, r.returns) for r in runs])
-    return steps, values.mean(0), values.std(0)
+    of them cover (linear interpolation between evaluations; exact where the steps are shared).
+
+    ``beyond``: the continuation from there to the end of the longest run instead, over the runs
+    that reach each step (None where no run goes further)."""
+    return _mean_over([(r.steps, r.returns) for r in runs], beyond, stepwise=False)
+
+
+def _mean_over(curves, beyond: bool, stepwise: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    if any(len(steps) == 0 for steps, _ in curves):
+        return None
+    lo, hi = max(steps[0] for steps, _ in curves), min(steps[-1] for steps, _ in curves)
+    if beyond:
+        lo, hi = hi, max(steps[-1] for steps, _ in curves)
+        if hi <= lo:
+            return None
+    grid = np.unique(np.concatenate([steps for steps, _ in curves]))
+    grid = grid[(grid >= lo) & (grid <= hi)]
+    rows = []
+    for steps, values in curves:
+        # step-wise: each run's last value at or before each step; else linear interpolation
+        at = values[np.searchsorted(steps, grid, side="right") - 1] if stepwise else np.interp(grid, steps, values)
+        rows.append(np.where((grid >= steps[0]) & (grid <= steps[-1]), at, np.nan))
+    values = np.stack(rows)
+    return grid, np.nanmean(values, 0), np.nanstd(values, 0)
 
 
 def default_steps(runs: Sequence[Run], fractions: Sequence[float] = DEFAULT_FRACTIONS) -> list[int]:
@@ -484,30 +502,30 @@ def write_table(
     return table
 
 
-def _band(ax, steps, mean, std, label):
+def _band(ax, steps, mean, std, label, continuation=None):
+    """A mean line with its ± std band; ``continuation`` (the same over fewer seeds) dashed."""
     (line,) = ax.plot(steps, mean, label=label, marker="o" if len(steps) < 2 else None)
     ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2, linewidth=0)
+    if continuation is not None:
+        steps, mean, std = continuation
+        ax.plot(steps, mean, color=line.get_color(), linestyle="--", linewidth=1)
+        ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.1, linewidth=0)
 
 
-def mean_train_curve(runs: Sequence[Run], window: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+def mean_train_curve(
+    runs: Sequence[Run], window: int, beyond: bool = False
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """Steps, mean and std over runs of the smoothed training return (step-wise: each run's last
-    full window at each step), on the union of their episode-end steps they all cover."""
-    return _mean_stepwise([r.smoothed_train(window) for r in runs])
+    full window at each step), on the union of their episode-end steps they all cover; ``beyond``
+    as for ``mean_curve``."""
+    return _mean_over([r.smoothed_train(window) for r in runs], beyond, stepwise=True)
 
 
-def mean_terminated_curve(runs: Sequence[Run], window: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+def mean_terminated_curve(
+    runs: Sequence[Run], window: int, beyond: bool = False
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """``mean_train_curve`` of the share of training episodes the env ended before its time limit."""
-    return _mean_stepwise([_trailing_means(r.train_terminated, window) for r in runs])
-
-
-def _mean_stepwise(curves) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    if any(len(steps) == 0 for steps, _ in curves):
-        return None
-    lo, hi = max(steps[0] for steps, _ in curves), min(steps[-1] for steps, _ in curves)
-    grid = np.unique(np.concatenate([steps for steps, _ in curves]))
-    grid = grid[(grid >= lo) & (grid <= hi)]
-    values = np.stack([v[np.searchsorted(s, grid, side="right") - 1] for s, v in curves])
-    return grid, values.mean(0), values.std(0)
+    return _mean_over([_trailing_means(r.train_terminated, window) for r in runs], beyond, stepwise=True)
 
 
 def plot_curves(
@@ -516,8 +534,8 @@ def plot_curves(
     thresholds: dict[str, float] | None = None,
     train_window: int = DEFAULT_TRAIN_WINDOW,
 ) -> Path:
-    """One column per env, one line per label (mean ± std band over seeds): the deterministic
-    evaluation return on top and, where training episodes were logged, the smoothed training
+    """One column per env, one line per label (mean ± std band over seeds; dashed where a label's
+    longer runs go on without the shorter ones): the deterministic evaluation return on top and, where training episodes were logged, the smoothed training
     return below it and, where it is known for every run, the share of those episodes the env
     ended before its time limit."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -537,16 +555,14 @@ def plot_curves(
         for (group_env, label), group in groups.items():
             if group_env != env:
                 continue
-            name = textwrap.fill(f"{label} (n={len(group)})", 60)
-            _band(eval_ax, *mean_curve(group), name)
-            if with_train:
-                curve = mean_train_curve(group, train_window)
+            partial = mean_curve(group, beyond=True) is not None
+            name = textwrap.fill(f"{label} (n={len(group)}" + ("; dashed: fewer seeds" if partial else "") + ")", 60)
+            _band(eval_ax, *mean_curve(group), name, mean_curve(group, beyond=True))
+            panels_curves = [(1, with_train, mean_train_curve), (2, with_terminated, mean_terminated_curve)]
+            for row, shown, curve_of in panels_curves:
+                curve = curve_of(group, train_window) if shown else None
                 if curve is not None:
-                    _band(axes[1][column], *curve, name)
-            if with_terminated:
-                curve = mean_terminated_curve(group, train_window)
-                if curve is not None:
-                    _band(axes[2][column], *curve, name)
+                    _band(axes[row][column], *curve, name, curve_of(group, train_window, beyond=True))
         if env in thresholds:
             eval_ax.axhline(thresholds[env], color="grey", linestyle="--", linewidth=1)
         eval_ax.set_title(env)

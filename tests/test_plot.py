@@ -101,6 +101,11 @@ def test_curves_mean_and_std_over_seeds(runs_dir):
     assert steps.tolist() == [1000, 2000, 3000, 4000]  # the range every seed covers
     assert mean.tolist() == pytest.approx([-1200 + 200 * i + 100 / 3 for i in range(4)])
     assert std[0] == pytest.approx(205.48, abs=0.01)
+    # the dashed continuation: from the common end (all three seeds) to 5000 (seeds 0 and 1)
+    steps, mean, std = plot.mean_curve(groups["Pendulum-v1", "cbdpi network.dueling=false"], beyond=True)
+    assert steps.tolist() == [4000, 5000] and mean.tolist() == pytest.approx([-600 + 100 / 3, -500])
+    assert std[1] == pytest.approx(100)
+    assert plot.mean_curve(groups["Pendulum-v1", "cbdpi"], beyond=True) is None  # all seeds end together
 
 
 def test_cli_writes_png_and_table(runs_dir, tmp_path, capsys):
