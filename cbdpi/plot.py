@@ -74,6 +74,11 @@ class Run:
     # limit (empty: neither logged nor derivable, see ``_terminations``)
     train_terminated: tuple[tuple[float, float], ...] = ()
 
+    @property
+    def ended_early(self) -> bool:
+        """Whether any training episode was ended by the env (never, e.g., on Pendulum: no column)."""
+        return any(ended for _, ended in self.train_terminated)
+
     def first_train_step_reaching(self, threshold: float) -> int | None:
         """The env step at which the first training episode with return >= ``threshold`` ended."""
         return next((int(step) for step, value in self.train_episodes if value >= threshold), None)
@@ -380,7 +385,7 @@ def summarize(
         train_at_steps = crossings = terminated_at_steps = None
         if env in train_crossings:
             train_at_steps = {step: _cell(r.smoothed_train_at(step, train_window) for r in group) for step in env_steps}
-            if any(r.train_terminated for r in group):
+            if any(r.ended_early for r in runs if r.env == env):
                 terminated_at_steps = {
                     step: _cell(r.terminated_share_at(step, train_window) for r in group) for step in env_steps
                 }
@@ -545,7 +550,7 @@ def plot_curves(
     groups = group_runs(runs)
     envs = sorted({env for env, _ in groups})
     with_train = any(run.train_episodes for run in runs)
-    with_terminated = with_train and all(run.train_terminated for run in runs)
+    with_terminated = with_train and all(run.train_terminated for run in runs) and any(r.ended_early for r in runs)
     rows = 1 + with_train + with_terminated
     fig = Figure(figsize=(6 * len(envs), 4.5 * rows))
     FigureCanvasAgg(fig)
