@@ -448,9 +448,12 @@ def format_table(rows: Sequence[Row], train_window: int = DEFAULT_TRAIN_WINDOW) 
         "seeds that reached it, (reached/seeds). First training episode ≥ X: median env step at which "
         "the first training episode with that return ended, over the seeds that had one. Training return "
         f"(where shown): the mean of {train_window} consecutive training episodes, at the step the last "
-        "of them ended; 'train ≥ X': median first step at which it is ≥ X, (crossed/seeds); 'ended "
-        "early': the share of those episodes the env ended before its time limit (a fall, a crash, a goal).",
+        "of them ended; 'train ≥ X': median first step at which it is ≥ X, (crossed/seeds).",
     ]
+    if any(row.terminated_at_steps is not None for row in rows):
+        lines[0] += (
+            " 'Ended early': the share of those episodes the env ended before its time limit (a fall, a crash, a goal)."
+        )
     for env in sorted({row.env for row in rows}):
         env_rows = [row for row in rows if row.env == env]
         steps = sorted({s for row in env_rows for s in row.at_steps})

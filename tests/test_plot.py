@@ -268,6 +268,7 @@ def test_share_of_episodes_the_env_ended_logged_or_derived_from_episode_lengths(
     assert row.terminated_at_steps[260] == pytest.approx((0.75, 0.25, 2))  # 1 and 0.5
     table = plot.format_table([row], train_window=2)
     assert "| ended early @ 200 | ended early @ 260 |" in table and "| 25% ± 25 | 75% ± 25 |" in table
+    assert "'Ended early': the share" in table
     # an env whose episodes all ran to the time limit (Pendulum never terminates): no column
     pendulum = tmp_path / "Pendulum-v1" / "cbdpi" / "0"
     _make_run(pendulum, "cbdpi", 0, ["algo=cbdpi"], [-100.0, -90.0], 10)
@@ -275,6 +276,7 @@ def test_share_of_episodes_the_env_ended_logged_or_derived_from_episode_lengths(
     _write_train_episodes(pendulum, "Pendulum-v1", [(100, -50.0), (200, -40.0)])
     [row] = plot.summarize([plot.load_run(pendulum)], steps=[200], train_crossings={"Pendulum-v1": [-100.0]})
     assert row.train_at_steps is not None and row.terminated_at_steps is None
+    assert "nded early" not in plot.format_table([row])
     # several envs per collector: episode lengths cannot be read off the end steps, so no column
     config["env"]["num_envs"] = 4
     (derived / "config.yaml").write_text(yaml.safe_dump(config))
