@@ -10,12 +10,19 @@ evaluates never changes its training.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 
-@torch.no_grad()
+class Episode(NamedTuple):
+    total: float  # undiscounted return
+    length: int  # steps
+    terminated: bool  # ended by the env (a fall, a goal), not by its time limit or max_steps
+
+
 def evaluate(
     env: EnvBase,
     policy,
@@ -24,7 +31,22 @@ def evaluate(
     max_steps: int = 100_000,
     policy_device: torch.device | str | None = None,
 ) -> float:
-    """Mean undiscounted return of ``episodes`` deterministic episodes (each at most ``max_steps``).
+    """Mean undiscounted return of ``episodes`` deterministic episodes: ``evaluate_episodes``."""
+    played = evaluate_episodes(env, policy, episodes, seed, max_steps, policy_device)
+    return sum(episode.total for episode in played) / len(played)
+
+
+@torch.no_grad()
+def evaluate_episodes(
+    env: EnvBase,
+    policy,
+    episodes: int,
+    seed: int | None = None,
+    max_steps: int = 100_000,
+    policy_device: torch.device | str | None = None,
+) -> list[Episode]:
+    """``episodes`` deterministic episodes (each at most ``max_steps``): return, length, and
+    whether the env ended each.
 
     ``policy_device``: where ``policy`` runs, if not the env's device (each step's observation
     goes there, its action comes back).
@@ -46,19 +68,20 @@ def evaluate(
         return _episodes(env, policy, episodes, max_steps, policy_device)
 
 
-def _episodes(env: EnvBase, policy, episodes: int, max_steps: int, policy_device) -> float:
+def _episodes(env: EnvBase, policy, episodes: int, max_steps: int, policy_device) -> list[Episode]:
     moves = policy_device is not None and torch.device(policy_device) != torch.device(env.device or "cpu")
-    returns = []
+    played = []
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(episodes):
             td = env.reset()
-            total = 0.0
-            for _ in range(max_steps):
+            total, length, terminated = 0.0, 0, False
+            while length < max_steps:
                 td = policy(td.to(policy_device)).to(env.device) if moves else policy(td)
                 td = env.step(td)
-                total += float(td["next", "reward"].sum())
+                total, length = total + float(td["next", "reward"].sum()), length + 1
                 if bool(td["next", "done"].any()):
+                    terminated = bool(td["next", "terminated"].any())
                     break
                 td = step_mdp(td, exclude_action=True)
-            returns.append(total)
-    return sum(returns) / len(returns)
+            played.append(Episode(total, length, terminated))
+    return played

@@ -43,7 +43,7 @@ from cbdpi.checkpoint import (
 )
 from cbdpi.env_state import env_state, restore_env, restore_rng_only
 from cbdpi.errors import NonFiniteLossError
-from cbdpi.evaluation import evaluate
+from cbdpi.evaluation import evaluate_episodes
 from cbdpi.guard import NonFiniteGuard
 from cbdpi.progress import ProgressLog
 from cbdpi.validation import validate_config
@@ -195,16 +195,23 @@ class Run:
         }
         return save_checkpoint(self.run_dir, state, self.replay_buffer)
 
-    def evaluate(self) -> float:
-        self.progress["last_eval"] = evaluate(
+    def evaluate(self) -> dict:
+        """One evaluation (the fixed protocol of ``cbdpi.evaluation``); returns its scalars."""
+        played = evaluate_episodes(
             self.eval_env,
             self.actor,
             self.cfg.eval.episodes,
             seed=self.cfg.seed + EVAL_SEED_OFFSET,
             policy_device=self.device,
         )
+        self.progress["last_eval"] = sum(episode.total for episode in played) / len(played)
         self.progress["eval_returns"].append([self.progress["frames"], self.progress["last_eval"]])
-        return self.progress["last_eval"]
+        return {
+            "eval/return": self.progress["last_eval"],
+            # a return alone cannot tell a walker that stands still from one that falls
+            "eval/ended_early": sum(episode.terminated for episode in played) / len(played),
+            "eval/episode_length": sum(episode.length for episode in played) / len(played),
+        }
 
     def step(self, data: TensorDictBase) -> dict:
         """One collector batch: store it, update (after the warm-up), evaluate and checkpoint on
@@ -239,7 +246,7 @@ class Run:
             metrics["perf/updates_per_s"] = updater.num_updates / (self.seconds_before + elapsed)
             progress["last_log"] = frames
         if cfg.eval.interval and frames % cfg.eval.interval < data.numel():
-            metrics["eval/return"] = self.evaluate()
+            metrics.update(self.evaluate())
         if self.logger is not None:
             for key, value in metrics.items():
                 self.logger.log_scalar(key, value, step=frames)
@@ -309,9 +316,10 @@ class Run:
         evaluated = progress["eval_returns"] and progress["eval_returns"][-1][0] == frames
         final_eval = bool(cfg.eval.interval and frames and not evaluated and not self.interrupted)
         if final_eval:
-            self.evaluate()
+            scalars = self.evaluate()
             if self.logger is not None:
-                self.logger.log_scalar("eval/return", progress["last_eval"], step=frames)
+                for key, value in scalars.items():
+                    self.logger.log_scalar(key, value, step=frames)
         if final_eval or self.saved_at_frame != frames:  # not twice for one state (e.g. stopped right after one)
             self.checkpoint()
         last_eval, last_return = progress["last_eval"], progress["last_return"]

@@ -7,6 +7,9 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs import EnvBase
 
 from cbdpi.algo.actor import DiscriminatorNetwork
 from cbdpi.algo.box import ActionBox
@@ -88,3 +91,31 @@ def run_train(args, cwd, timeout=300, **extra_env) -> subprocess.CompletedProces
     return subprocess.run(
         train_command(*args), cwd=cwd, env=train_env(**extra_env), capture_output=True, text=True, timeout=timeout
     )
+
+
+class ReachTargetEnv(EnvBase):
+    """One-step task: observe a target t in [-1, 1]^2, act a, get -|a - t|^2, episode ends."""
+
+    def __init__(self):
+        super().__init__(batch_size=torch.Size([]))
+        self.observation_spec = Composite(observation=Unbounded(shape=(2,)))
+        self.action_spec = Bounded(low=-torch.ones(2), high=torch.ones(2), shape=(2,))
+        self.reward_spec = Unbounded(shape=(1,))
+
+    def _reset(self, tensordict=None):
+        return TensorDict({"observation": torch.rand(2) * 2 - 1}, [])
+
+    def _step(self, tensordict):
+        target, action = tensordict["observation"], tensordict["action"]
+        return TensorDict(
+            {
+                "observation": torch.rand(2) * 2 - 1,
+                "reward": -(action - target).pow(2).sum().reshape(1),
+                "done": torch.ones(1, dtype=torch.bool),
+                "terminated": torch.ones(1, dtype=torch.bool),
+            },
+            [],
+        )
+
+    def _set_seed(self, seed):
+        torch.manual_seed(seed)

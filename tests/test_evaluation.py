@@ -8,8 +8,8 @@ import torch
 
 from cbdpi.algo.actor import DiscriminatorActor, DiscriminatorNetwork
 from cbdpi.builders import make_env
-from cbdpi.evaluation import evaluate
-from conftest import TINY, compose_config, run_train
+from cbdpi.evaluation import evaluate, evaluate_episodes
+from conftest import TINY, ReachTargetEnv, compose_config, run_train
 
 
 def _pendulum_and_random_looking_actor():
@@ -28,6 +28,18 @@ def test_a_fixed_policy_gets_the_same_return_at_every_seeded_evaluation():
     # without the fixed seed the next evaluation plays other start states
     assert evaluate(env, actor, episodes=2) != first
     assert evaluate(env, actor, episodes=2, seed=11) != first
+
+
+def test_evaluated_episodes_report_their_length_and_whether_the_env_ended_them():
+    env, actor = _pendulum_and_random_looking_actor()  # Pendulum: always cut by its 200-step limit
+    played = evaluate_episodes(env, actor, episodes=2, seed=10)
+    assert [(episode.length, episode.terminated) for episode in played] == [(200, False)] * 2
+    assert evaluate(env, actor, episodes=2, seed=10) == (played[0].total + played[1].total) / 2
+    assert [episode.length for episode in evaluate_episodes(env, actor, episodes=1, seed=10, max_steps=7)] == [7]
+    reach = ReachTargetEnv()  # ends every episode itself, after one step
+    one_step = DiscriminatorActor(DiscriminatorNetwork(2, 2, [8]), reach.action_spec, num_candidates=8)
+    played = evaluate_episodes(reach, one_step, episodes=3, seed=0)
+    assert [(episode.length, episode.terminated) for episode in played] == [(1, True)] * 3
 
 
 def test_evaluation_leaves_trainings_random_stream_alone():

@@ -3,10 +3,8 @@ actor + loss + schedule on a TorchRL env written in Python (not one of our confi
 
 import pytest
 import torch
-from tensordict import TensorDict
 from torchrl.collectors import Collector
-from torchrl.data import Bounded, Composite, LazyTensorStorage, TensorDictReplayBuffer, Unbounded
-from torchrl.envs import EnvBase
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from cbdpi.algo.actor import DiscriminatorActor, DiscriminatorNetwork
@@ -15,36 +13,9 @@ from cbdpi.algo.critics import CriticEnsemble
 from cbdpi.algo.loss import CBDPILoss
 from cbdpi.algo.updater import CBDPIUpdater
 from cbdpi.algo.vae import ConditionalVAE
+from conftest import ReachTargetEnv
 
 pytestmark = pytest.mark.slow  # a learning run
-
-
-class ReachTargetEnv(EnvBase):
-    """One-step task: observe a target t in [-1, 1]^2, act a, get -|a - t|^2, episode ends."""
-
-    def __init__(self):
-        super().__init__(batch_size=torch.Size([]))
-        self.observation_spec = Composite(observation=Unbounded(shape=(2,)))
-        self.action_spec = Bounded(low=-torch.ones(2), high=torch.ones(2), shape=(2,))
-        self.reward_spec = Unbounded(shape=(1,))
-
-    def _reset(self, tensordict=None):
-        return TensorDict({"observation": torch.rand(2) * 2 - 1}, [])
-
-    def _step(self, tensordict):
-        target, action = tensordict["observation"], tensordict["action"]
-        return TensorDict(
-            {
-                "observation": torch.rand(2) * 2 - 1,
-                "reward": -(action - target).pow(2).sum().reshape(1),
-                "done": torch.ones(1, dtype=torch.bool),
-                "terminated": torch.ones(1, dtype=torch.bool),
-            },
-            [],
-        )
-
-    def _set_seed(self, seed):
-        torch.manual_seed(seed)
 
 
 def _eval(env, actor, episodes=200):

@@ -25,7 +25,8 @@ def test_bipedal_walker_csv_run_end_to_end(tmp_path):
     assert summary["frames"] == 60 and summary["updates"] == 41  # updates from frame 20 on
     assert len(summary["eval_returns"]) == 2
     scalars = run_dir / "cbdpi_BipedalWalker-v3" / "scalars"
-    for name in ("train/loss_critic", "train/loss_actor", "train/loss_vae", "eval/return", "perf/env_steps_per_s"):
+    logged = ("train/loss_critic", "train/loss_actor", "train/loss_vae", "eval/return", "eval/ended_early")
+    for name in (*logged, "eval/episode_length", "perf/env_steps_per_s"):
         assert (scalars / f"{name}.csv").stat().st_size > 0, name
     assert latest_checkpoint(str(run_dir)).endswith("000000060")  # the final one; older ones removed
     assert sorted(os.listdir(run_dir / "checkpoints")) == ["000000060", "LATEST"]
