@@ -563,14 +563,18 @@ def plot_curves(
         for (group_env, label), group in groups.items():
             if group_env != env:
                 continue
-            partial = mean_curve(group, beyond=True) is not None
+            curves = [(0, mean_curve(group), mean_curve(group, beyond=True))]
+            for row, shown, curve_of in [
+                (1, with_train, mean_train_curve),
+                (2, with_terminated, mean_terminated_curve),
+            ]:
+                if shown:
+                    curves.append((row, curve_of(group, train_window), curve_of(group, train_window, beyond=True)))
+            partial = any(beyond is not None for _, _, beyond in curves)
             name = textwrap.fill(f"{label} (n={len(group)}" + ("; dashed: fewer seeds" if partial else "") + ")", 60)
-            _band(eval_ax, *mean_curve(group), name, mean_curve(group, beyond=True))
-            panels_curves = [(1, with_train, mean_train_curve), (2, with_terminated, mean_terminated_curve)]
-            for row, shown, curve_of in panels_curves:
-                curve = curve_of(group, train_window) if shown else None
+            for row, curve, beyond in curves:
                 if curve is not None:
-                    _band(axes[row][column], *curve, name, curve_of(group, train_window, beyond=True))
+                    _band(axes[row][column], *curve, name, beyond)
         if env in thresholds:
             eval_ax.axhline(thresholds[env], color="grey", linestyle="--", linewidth=1)
         eval_ax.set_title(env)
