@@ -32,8 +32,18 @@ def evaluate(
     policy_device: torch.device | str | None = None,
 ) -> float:
     """Mean undiscounted return of ``episodes`` deterministic episodes: ``evaluate_episodes``."""
-    played = evaluate_episodes(env, policy, episodes, seed, max_steps, policy_device)
-    return sum(episode.total for episode in played) / len(played)
+    return episode_means(evaluate_episodes(env, policy, episodes, seed, max_steps, policy_device))["return"]
+
+
+def episode_means(played: list[Episode]) -> dict[str, float]:
+    """Means over ``played``: the return, the share the env ended (a return alone cannot tell a
+    walker that stands still from one that falls), and the length."""
+    n = len(played)
+    return {
+        "return": sum(episode.total for episode in played) / n,
+        "ended_early": sum(episode.terminated for episode in played) / n,
+        "episode_length": sum(episode.length for episode in played) / n,
+    }
 
 
 @torch.no_grad()

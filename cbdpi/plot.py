@@ -543,9 +543,9 @@ def plot_curves(
     train_window: int = DEFAULT_TRAIN_WINDOW,
 ) -> Path:
     """One column per env, one line per label (mean ± std band over seeds; dashed where a label's
-    longer runs go on without the shorter ones): the deterministic evaluation return on top and, where training episodes were logged, the smoothed training
-    return below it and, where it is known for every run, the share of those episodes the env
-    ended before its time limit."""
+    longer runs go on without the shorter ones): the deterministic evaluation return on top;
+    where training episodes were logged, the smoothed training return below it; where it is known
+    for every run, the share of those episodes the env ended before its time limit."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

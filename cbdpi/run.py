@@ -43,7 +43,7 @@ from cbdpi.checkpoint import (
 )
 from cbdpi.env_state import env_state, restore_env, restore_rng_only
 from cbdpi.errors import NonFiniteLossError
-from cbdpi.evaluation import evaluate_episodes
+from cbdpi.evaluation import episode_means, evaluate_episodes
 from cbdpi.guard import NonFiniteGuard
 from cbdpi.progress import ProgressLog
 from cbdpi.validation import validate_config
@@ -197,21 +197,18 @@ class Run:
 
     def evaluate(self) -> dict:
         """One evaluation (the fixed protocol of ``cbdpi.evaluation``); returns its scalars."""
-        played = evaluate_episodes(
-            self.eval_env,
-            self.actor,
-            self.cfg.eval.episodes,
-            seed=self.cfg.seed + EVAL_SEED_OFFSET,
-            policy_device=self.device,
+        means = episode_means(
+            evaluate_episodes(
+                self.eval_env,
+                self.actor,
+                self.cfg.eval.episodes,
+                seed=self.cfg.seed + EVAL_SEED_OFFSET,
+                policy_device=self.device,
+            )
         )
-        self.progress["last_eval"] = sum(episode.total for episode in played) / len(played)
+        self.progress["last_eval"] = means["return"]
         self.progress["eval_returns"].append([self.progress["frames"], self.progress["last_eval"]])
-        return {
-            "eval/return": self.progress["last_eval"],
-            # a return alone cannot tell a walker that stands still from one that falls
-            "eval/ended_early": sum(episode.terminated for episode in played) / len(played),
-            "eval/episode_length": sum(episode.length for episode in played) / len(played),
-        }
+        return {f"eval/{name}": value for name, value in means.items()}
 
     def step(self, data: TensorDictBase) -> dict:
         """One collector batch: store it, update (after the warm-up), evaluate and checkpoint on
