@@ -536,6 +536,18 @@ def mean_terminated_curve(
     return _mean_over([_trailing_means(r.train_terminated, window) for r in runs], beyond, stepwise=True)
 
 
+def figure_panels(runs: Sequence[Run]) -> dict[str, list[str]]:
+    """The panels of each env's column: ``eval`` always, ``train`` where training episodes were
+    logged, ``ended early`` where one of them ended before the time limit (the table's rule; a
+    label gets a curve there when all its runs know how their episodes ended, ``_mean_over``)."""
+    with_train = any(run.train_episodes for run in runs)
+    panels = {}
+    for env in sorted({run.env for run in runs}):
+        ended_early = with_train and any(run.ended_early for run in runs if run.env == env)
+        panels[env] = ["eval"] + ["train"] * with_train + ["ended early"] * ended_early
+    return panels
+
+
 def plot_curves(
     runs: Sequence[Run],
     path: str | Path,
@@ -544,16 +556,18 @@ def plot_curves(
 ) -> Path:
     """One column per env, one line per label (mean ± std band over seeds; dashed where a label's
     longer runs go on without the shorter ones): the deterministic evaluation return on top;
-    where training episodes were logged, the smoothed training return below it; where it is known
-    for every run, the share of those episodes the env ended before its time limit."""
+    where training episodes were logged, the smoothed training return below it; for envs where a
+    training episode ended early, the share of those episodes the env ended before its time limit."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     thresholds = thresholds or {}
     groups = group_runs(runs)
     envs = sorted({env for env, _ in groups})
-    with_train = any(run.train_episodes for run in runs)
-    with_terminated = with_train and all(run.train_terminated for run in runs) and any(r.ended_early for r in runs)
+    panels_of = figure_panels(runs)
+    with_train = any("train" in panels for panels in panels_of.values())
+    terminated_envs = {env for env, panels in panels_of.items() if "ended early" in panels}
+    with_terminated = bool(terminated_envs)
     rows = 1 + with_train + with_terminated
     fig = Figure(figsize=(6 * len(envs), 4.5 * rows))
     FigureCanvasAgg(fig)
@@ -566,7 +580,7 @@ def plot_curves(
             curves = [(0, mean_curve(group), mean_curve(group, beyond=True))]
             for row, shown, curve_of in [
                 (1, with_train, mean_train_curve),
-                (2, with_terminated, mean_terminated_curve),
+                (2, env in terminated_envs, mean_terminated_curve),
             ]:
                 if shown:
                     curves.append((row, curve_of(group, train_window), curve_of(group, train_window, beyond=True)))
@@ -583,7 +597,9 @@ def plot_curves(
         if with_train:
             axes[1][column].set_ylabel(f"training return ({train_window}-episode mean)")
             panels.append(axes[1][column])
-        if with_terminated:
+        if with_terminated and env not in terminated_envs:
+            axes[2][column].set_visible(False)
+        elif with_terminated:
             axes[2][column].set_ylabel(f"share ended before the time limit\n({train_window}-episode mean)")
             axes[2][column].set_ylim(-0.05, 1.05)
             panels.append(axes[2][column])

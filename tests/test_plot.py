@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from omegaconf import OmegaConf
@@ -286,3 +287,34 @@ def test_share_of_episodes_the_env_ended_logged_or_derived_from_episode_lengths(
     assert plot._time_limit(cfg) == 1600
     cfg.env.max_episode_steps = 500
     assert plot._time_limit(cfg) == 500
+
+
+def test_ended_early_panel_for_each_env_whose_episodes_ended_early(tmp_path):
+    def run(env, label, seed, terminated):
+        return plot.Run(
+            tmp_path / env / label / str(seed),
+            env,
+            label,
+            seed,
+            np.array([10.0, 20.0]),
+            np.array([-100.0, -90.0]),
+            None,
+            ((10.0, -50.0), (20.0, -40.0)),
+            20.0,
+            terminated,
+        )
+
+    fell = ((10.0, 1.0), (20.0, 0.0))
+    runs = [
+        run("BipedalWalker-v3", "cbdpi", 0, fell),
+        run("BipedalWalker-v3", "sac", 0, ()),  # not known how its episodes ended: no curve, still a panel
+        run("Pendulum-v1", "cbdpi", 0, ((10.0, 0.0), (20.0, 0.0))),  # all ran to the time limit
+    ]
+    assert plot.figure_panels(runs) == {
+        "BipedalWalker-v3": ["eval", "train", "ended early"],
+        "Pendulum-v1": ["eval", "train"],
+    }
+    assert plot.mean_terminated_curve([runs[1]], window=1) is None
+    assert plot.plot_curves(runs, tmp_path / "two_envs.png", train_window=1).stat().st_size > 1000
+    no_train = [plot.Run(r.path, r.env, r.label, r.seed, r.steps, r.returns, None) for r in runs]
+    assert plot.figure_panels(no_train) == {"BipedalWalker-v3": ["eval"], "Pendulum-v1": ["eval"]}
