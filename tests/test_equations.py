@@ -34,24 +34,49 @@ def test_vae_loss_eq3_hand_computed():
     assert out["vae_kl"].item() == pytest.approx(0.5)
     assert out["loss_vae"].item() == pytest.approx(0.5)
 
+    # a decoder that reads z: D(s, z) = (relu(z_0), 0), and sigma = 2 (log sigma^2 = log 4), so
+    # the reparameterised z_0 = mu + sigma eps_0 = 1 + 2 eps_0 reaches the reconstruction
+    with torch.no_grad():
+        enc_bias[..., 3:] = torch.log(torch.tensor(4.0))
+        vae.decoder.w_input[0, 0, 0] = 1.0
+        vae.decoder.rest.weights[-1][0, 0, 0] = 1.0
+    eps = torch.tensor([[0.5, 0.0, 0.0], [1.0, 2.0, 0.0], [0.25, 0.0, -1.0], [2.0, 0.0, 0.0]])
+    out = loss.vae_loss(obs, action, eps=eps)
+    z0 = 1.0 + 2.0 * eps[:, 0]  # 2, 3, 1.5, 5: all positive, so relu(z_0) = z_0
+    # recon: mean over the 4 x 2 entries of (z_0 - 0.5)^2 and (0 + 0.5)^2
+    recon = (((z0 - 0.5) ** 2).sum() + 4 * 0.25) / 8
+    # KL per latent dim: -0.5 (1 + log 4 - 1 - 4) = 2 - 0.5 log 4
+    kl = 2.0 - 0.5 * torch.log(torch.tensor(4.0))
+    assert out["vae_recon"].item() == pytest.approx(recon.item())
+    assert out["vae_kl"].item() == pytest.approx(kl.item())
+    assert out["loss_vae"].item() == pytest.approx(recon.item() + 0.5 * kl.item())
+
 
 def test_eq4_targets_and_stabilisation_hand_computed():
     loss = make_loss(num_critics=2, obs_dim=3, action_dim=1, rho=4.0, alpha=0.1, gamma=0.9)
-    _constant_q(loss.critics.q_a, 1.0)  # Q^A = 1 - 2 = -1
-    _constant_q(loss.critics.q_b, 3.0)  # Q^B = 3 - 2 = 1
+    # Q^A(s, a) = 3 - 4 sigmoid(relu(a)): depends on the action, so the executed and the uniform
+    # halves of A' get different targets; Q^B(s, a) = 1 - 4 sigmoid(0) = -1 everywhere
+    _constant_q(loss.critics.q_a, 3.0)
+    with torch.no_grad():
+        loss.critics.q_a.advantage.w_input[:, 0, 0] = 1.0
+        loss.critics.q_a.advantage.rest.weights[-1][:, 0, 0] = 1.0
+    _constant_q(loss.critics.q_b, 1.0)
+    _zero_(loss.vae.decoder)  # every decoded a' = 0, where Q^A(s', 0) = 3 - 2 = 1 > Q^B = -1
     nc, n = 2, 3
     obs = torch.randn(nc, n, 3)
-    action = torch.rand(nc, n, 1)
+    action = torch.rand(nc, n, 1)  # in [0, 1): relu(a) = a
     uniform = torch.rand(nc, n, 1)
     reward = torch.full((nc, n), 2.0)
     terminated = torch.tensor([[False, True, False], [False, False, True]])
     z = torch.randn(nc, n, 5, 3)
     actions, targets = loss.critic_targets(obs, action, reward, torch.randn(nc, n, 3), terminated, z, uniform)
-    # V(s') = max_a' min(Q^A, Q^B) = -1; target = -1 + 0.1 (2 + 0.9 * V - (-1)) = -0.79 (0.9V -> 0 if terminal)
-    expected = torch.where(terminated, torch.tensor(-0.7), torch.tensor(-0.79))
+    # V(s') = max_a' min(Q^A, Q^B)(s', a') = min(1, -1) = -1 (Q^A alone would give 1);
+    # target = Q^A(s, a) + 0.1 (2 + 0.9 V(s') [0 if terminal] - Q^A(s, a))
+    q_executed = 3.0 - 4.0 * torch.sigmoid(action[..., 0])
+    expected = q_executed + 0.1 * (2.0 + torch.where(terminated, 0.0, 0.9 * -1.0) - q_executed)
     torch.testing.assert_close(targets[..., 0], expected)
     # 3.2.1: the second half fits Q^A's own snapshot on the uniform actions
-    torch.testing.assert_close(targets[..., 1], torch.full((nc, n), -1.0))
+    torch.testing.assert_close(targets[..., 1], 3.0 - 4.0 * torch.sigmoid(uniform[..., 0]))
     torch.testing.assert_close(actions[:, :, 0], action)
     torch.testing.assert_close(actions[:, :, 1], uniform)
     # the ablation without stabilisation keeps only the executed actions
@@ -61,7 +86,7 @@ def test_eq4_targets_and_stabilisation_hand_computed():
     torch.testing.assert_close(targets[..., 0], expected)
 
 
-def test_next_state_value_is_max_over_decoded_samples_of_min_q():
+def test_next_state_value_is_max_over_decoded_samples_of_min_q(monkeypatch):
     loss = make_loss(num_critics=2, obs_dim=3, action_dim=2)
     next_obs = torch.randn(2, 4, 3)
     z = torch.randn(2, 4, 6, 3)
@@ -75,6 +100,9 @@ def test_next_state_value_is_max_over_decoded_samples_of_min_q():
                 q_b = loss.critics.q_b(next_obs[:, b : b + 1], a.expand(2, 1, 1, 2))[i, 0, 0]
                 best = max(best, min(q_a.item(), q_b.item()))
             assert value[i, b].item() == pytest.approx(best, abs=1e-5)
+    # the eager path evaluates the samples in chunks and merges their maxima: same values
+    monkeypatch.setattr("cbdpi.algo.candidates.EAGER_CHUNK_ELEMENTS", 1)
+    torch.testing.assert_close(loss.next_state_value(next_obs, z), value)
 
 
 def test_eq5_actor_targets_hand_computed():

@@ -8,7 +8,7 @@ import torch
 from tensordict import TensorDict
 
 from cbdpi.algo.loss import draw_noise
-from cbdpi.algo.reference import actor_tensors, critic_tensors, reference_update
+from cbdpi.algo.reference import actor_tensors, critic_tensors, reference_update, vae_tensors
 from cbdpi.algo.updater import CBDPIUpdater
 from conftest import make_loss
 
@@ -32,8 +32,9 @@ def _batch(nc=NC, n=N):
 
 @pytest.mark.parametrize("compile", [False, pytest.param(True, marks=pytest.mark.slow)], ids=["eager", "compiled"])
 def test_fast_update_equals_per_critic_reference(compile):
-    """Compared: Eq. 4 targets, and every parameter after the update (each depends on the greedy
-    actions, Eq. 5 targets, VAE samples of V(s') and the stabilisation targets)."""
+    """Compared: each critic's training targets (Eq. 4 on the executed actions, 3.2.1's snapshot on
+    the uniform ones), and every parameter after the update (each depends on the greedy actions,
+    Eq. 5 targets, VAE samples of V(s') and the stabilisation targets)."""
     loss = make_loss(num_critics=NC, obs_dim=OBS, action_dim=ACT, hidden=(16,), compile=compile)
     # a trained-looking actor (non-zero output layer) so that Eq. 5 targets differ per sample
     with torch.no_grad():
@@ -49,11 +50,22 @@ def test_fast_update_equals_per_critic_reference(compile):
     # targets only show in the parameters when the steps are large enough to be compared
     lr = 1e-2
     updater = CBDPIUpdater(loss, batch_size=N, compile=compile, critic_lr=lr, actor_lr=lr, vae_lr=lr)
-    metrics = updater.update(batch, noise)
-    new_a, ref_critics, ref_actor, ref_eq4_targets = reference_update(ref_loss, batch, noise, lr=lr)
+    fast_targets = []  # what the update fits each critic's Q^A on, element by element
+    critic_targets = loss.critic_targets
 
-    # the intermediate quantities: Eq. 4 targets (mean over critics and batch)
-    torch.testing.assert_close(metrics["q_target_executed"], ref_eq4_targets.mean(), atol=1e-6, rtol=1e-6)
+    def recorded_critic_targets(*args):
+        actions, targets = critic_targets(*args)
+        fast_targets.append(targets.clone())
+        return actions, targets
+
+    loss.critic_targets = recorded_critic_targets
+    metrics = updater.update(batch, noise)
+    ref = reference_update(ref_loss, batch, noise, lr=lr)
+    new_a, ref_critics, ref_actor = ref.a_slot, ref.critics, ref.actor
+
+    [targets] = fast_targets
+    torch.testing.assert_close(targets, ref.critic_targets, atol=1e-6, rtol=1e-6)
+    torch.testing.assert_close(metrics["q_target_executed"], ref.critic_targets[..., 0].mean(), atol=1e-6, rtol=1e-6)
 
     assert int(loss.critics.a_slot) == new_a
     for i in range(NC):
@@ -69,9 +81,16 @@ def test_fast_update_equals_per_critic_reference(compile):
             assert torch.equal(untouched[name], original[name])
     for name, value in actor_tensors(loss.actor_network).items():
         torch.testing.assert_close(value, ref_actor[name].detach(), atol=2e-5, rtol=1e-4, msg=f"actor {name}")
-    for p_fast, p_ref, p_init in zip(loss.vae.parameters(), ref_loss.vae.parameters(), initial.vae.parameters()):
-        torch.testing.assert_close(p_fast, p_ref, atol=2e-5, rtol=1e-4)
-        assert not torch.equal(p_fast, p_init)
+    # the VAE: the reference trains its own concatenated-input copy; both decoders feed V(s')
+    fast_vae, initial_vae = vae_tensors(loss.vae), vae_tensors(initial.vae)
+    for part in ("encoder", "decoder"):
+        for name, value in ref.vae[part].items():
+            fast = fast_vae[part][name]
+            torch.testing.assert_close(fast, value.detach(), atol=2e-5, rtol=1e-4, msg=f"vae {part} {name}")
+            assert not torch.equal(fast, initial_vae[part][name]), f"vae {part} {name} did not train"
+    # the reference reads the fast path's parameters and leaves them as they were
+    for p_ref, p_init in zip(ref_loss.parameters(), initial.parameters(), strict=True):
+        assert torch.equal(p_ref, p_init)
 
 
 def test_two_updates_swap_roles_back_and_train_the_other_slot():
