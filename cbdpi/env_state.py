@@ -3,11 +3,14 @@
 A simulator's state (Box2D bodies, MuJoCo data) is not serialisable in general: TorchRL's
 collectors start a fresh trajectory on ``load_state_dict``. Resuming mid-episode exactly is still
 possible for any env that is deterministic given its random generator and its actions (every Gym
-classic-control / Box2D env and every DeepMind Control task): remember the env's random state just
-before the current episode's reset and the actions taken since, and on resume restore that random
-state, reset, and replay the actions. The env is then in the state it was in when the checkpoint
-was written, its random generator too, and so are TorchRL's transforms (step count, episode
-return), since the replay goes through them.
+classic-control env and every DeepMind Control task): remember the env's random state just before
+the current episode's reset and the actions taken since, and on resume restore that random state,
+reset, and replay the actions. The env is then in the state it was in when the checkpoint was
+written, its random generator too, and so are TorchRL's transforms (step count, episode return),
+since the replay goes through them. Gymnasium's Box2D envs are deterministic only given their
+history too (one physics world lives as long as the env and carries state across episodes): a
+replay in a new env reproduced every BipedalWalker episode tested, without a guarantee
+(docs/running.md).
 """
 
 from __future__ import annotations
@@ -137,12 +140,3 @@ def restore_env(env: EnvBase, state: dict) -> TensorDictBase:
         td = step_mdp(env.step(td), exclude_action=True)
     put(state["rng_now"])  # identical after the replay for deterministic envs; set it anyway
     return td
-
-
-def restore_rng_only(env: EnvBase, state: dict) -> None:
-    """For an env between episodes (the evaluation env): only its random state matters."""
-    replay = episode_replay(env)
-    source = replay._source() if replay is not None else None
-    if source is not None:
-        _, put_rng = source
-        put_rng(state["rng_now"])

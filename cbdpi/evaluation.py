@@ -1,20 +1,34 @@
 """Deterministic evaluation episodes: the actor's most probable candidate (paper 3.3.2).
 
-Every evaluation of a run plays the same start states with the same random draws: the eval env
-and torch's generator (the discriminator's 4096 candidates) are re-seeded with one fixed seed
-before it, inside ``torch.random.fork_rng`` so training's random stream is untouched. A policy
+Every evaluation of a run plays the same start states with the same random draws: it gets an
+eval env of its own, and that env and torch's generator (the discriminator's 4096 candidates) are
+seeded with one fixed seed before it, inside ``torch.random.fork_rng`` so training's random
+stream is untouched (``evaluate_run_policy``). A policy
 that did not change between two evaluations gets exactly the same return, so a curve of
 evaluation returns measures the policy, not the luck of its start states; how often a run
 evaluates never changes its training.
+
+``python -m cbdpi.evaluation <run dir>`` plays a run's newest checkpoint again on the run's own
+evaluation start states and prints one JSON line (the mean return, the share of episodes the env
+ended, their length, and every episode).
 """
 
 from __future__ import annotations
 
+import argparse
+import json
+import os
+import sys
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import torch
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+
+# The evaluation env's seed is the run's seed plus this, re-applied before every evaluation: a
+# run's evaluations all play the same start states, different from its training episodes'.
+EVAL_SEED_OFFSET = 10_000
 
 
 class Episode(NamedTuple):
@@ -95,3 +109,92 @@ def _episodes(env: EnvBase, policy, episodes: int, max_steps: int, policy_device
                 td = step_mdp(td, exclude_action=True)
             played.append(Episode(total, length, terminated))
     return played
+
+
+def evaluate_run_policy(cfg, policy, episodes: int, policy_device: torch.device | str | None = None) -> list[Episode]:
+    """The evaluation of a run configured by ``cfg``: ``episodes`` deterministic episodes from the
+    run's fixed start states, in an eval env built anew for it.
+
+    Anew each time because a simulator can carry state from one episode to the next beyond its
+    random generator: gymnasium's BipedalWalker keeps one Box2D world for its life, and the same
+    seed and actions played again after two episodes give another trajectory from the first step
+    on. A reused eval env made a run's first evaluation, and any evaluation in a fresh process,
+    differ from its later ones.
+    """
+    from cbdpi.builders import make_env
+
+    seed = cfg.seed + EVAL_SEED_OFFSET
+    env = make_env(cfg.env, seed, num_envs=1)
+    try:
+        return evaluate_episodes(env, policy, episodes, seed=seed, policy_device=policy_device)
+    finally:
+        env.close()
+
+
+def evaluate_run(run_dir: str, episodes: int | None = None, threads: int | None = None) -> dict:
+    """Play the newest checkpoint of ``run_dir`` for ``episodes`` (default: the run's
+    ``eval.episodes``) deterministic episodes from the run's evaluation start states, on the CPU.
+    With the run's episode count, this is the evaluation the run logged at that checkpoint's frame
+    (when one fell there)."""
+    from omegaconf import OmegaConf
+
+    from cbdpi.builders import make_agent, make_env, tune_malloc
+    from cbdpi.checkpoint import STATE_FILE, latest_checkpoint
+    from cbdpi.errors import ConfigError
+
+    config = os.path.join(run_dir, "config.yaml")
+    if not os.path.isfile(config):
+        raise ConfigError(f"{run_dir!r}: no config.yaml there: not a run directory")
+    folder = latest_checkpoint(run_dir)
+    if folder is None:
+        raise ConfigError(f"{run_dir!r}: no checkpoint to evaluate (checkpoints/LATEST is missing)")
+    cfg = OmegaConf.load(config)
+    episodes = cfg.eval.episodes if episodes is None else episodes
+    if episodes < 1:
+        raise ConfigError(f"--episodes {episodes}: must be at least 1")
+    tune_malloc()
+    if threads:
+        torch.set_num_threads(threads)
+    try:
+        state = torch.load(os.path.join(folder, STATE_FILE), map_location="cpu", weights_only=False)
+        env = make_env(cfg.env, cfg.seed + EVAL_SEED_OFFSET, num_envs=1)  # for the specs
+        actor, loss = make_agent(OmegaConf.merge(cfg, {"compile": False}), env)
+        env.close()
+        loss.load_state_dict(state["loss"])
+    except ConfigError:
+        raise
+    except Exception as err:  # an unreadable checkpoint or one of another configuration
+        first_line = (str(err).strip().splitlines() or [type(err).__name__])[0]
+        raise ConfigError(f"{run_dir!r}: cannot load {folder} ({first_line})") from None
+    played = evaluate_run_policy(cfg, actor, episodes)
+    return {
+        "run": run_dir,
+        "frames": state["frames"],
+        "episodes": episodes,
+        **episode_means(played),
+        "per_episode": [[round(e.total, 3), e.length, e.terminated] for e in played],
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from cbdpi.errors import ConfigError
+
+    parser = argparse.ArgumentParser(
+        prog="python -m cbdpi.evaluation",
+        description="Play a run's newest checkpoint again on the run's evaluation start states; one JSON line.",
+    )
+    parser.add_argument("run_dirs", nargs="+", help="run directories (train.py's hydra.run.dir)")
+    parser.add_argument("--episodes", type=int, default=None, help="default: the run's eval.episodes")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    args = parser.parse_args(argv)
+    for run_dir in args.run_dirs:
+        try:
+            print(json.dumps(evaluate_run(run_dir, args.episodes, args.threads)), flush=True)
+        except ConfigError as err:
+            print(f"cbdpi: error: {err}", file=sys.stderr)
+            return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -41,9 +41,9 @@ from cbdpi.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from cbdpi.env_state import env_state, restore_env, restore_rng_only
+from cbdpi.env_state import env_state, restore_env
 from cbdpi.errors import NonFiniteLossError
-from cbdpi.evaluation import episode_means, evaluate_episodes
+from cbdpi.evaluation import episode_means, evaluate_run_policy
 from cbdpi.guard import NonFiniteGuard
 from cbdpi.progress import ProgressLog
 from cbdpi.validation import validate_config
@@ -54,10 +54,6 @@ log = logging.getLogger("cbdpi")
 # sysexits.h ("temporary failure, try again": resume it). 0 means finished, 2 a configuration
 # error, 130 stopped at once by a second signal without a new checkpoint.
 EXIT_STOPPED = 75
-
-# The evaluation env's seed, re-applied before every evaluation (cbdpi/evaluation.py): a run's
-# evaluations all play the same start states, different from its training episodes'.
-EVAL_SEED_OFFSET = 10_000
 
 
 class StopRequest:
@@ -107,7 +103,6 @@ class Run:
             torch.set_num_threads(cfg.threads)
         self.device = resolve_device(cfg.device)
         self.env = make_env(cfg.env, cfg.seed)
-        self.eval_env = make_env(cfg.env, cfg.seed + EVAL_SEED_OFFSET, num_envs=1)
         self.actor, self.loss = make_agent(cfg, self.env, self.device)
         self.updater = make_updater(cfg, self.loss)
         self.replay_buffer = make_replay_buffer(cfg, run_dir, self.env)
@@ -167,8 +162,6 @@ class Run:
             print(
                 "cbdpi: warning: this env cannot be restored mid-episode; resuming with a new episode", file=sys.stderr
             )
-        if saved["eval_env"] is not None:
-            restore_rng_only(self.eval_env, saved["eval_env"])
 
     def start_clock(self) -> None:
         """Time this process's training (``perf/env_steps_per_s``) and its progress lines from now
@@ -191,21 +184,12 @@ class Run:
             "frames": self.progress["frames"],
             "progress": dict(self.progress),
             "env": env_state(self.env),
-            "eval_env": env_state(self.eval_env),
         }
         return save_checkpoint(self.run_dir, state, self.replay_buffer)
 
     def evaluate(self) -> dict:
         """One evaluation (the fixed protocol of ``cbdpi.evaluation``); returns its scalars."""
-        means = episode_means(
-            evaluate_episodes(
-                self.eval_env,
-                self.actor,
-                self.cfg.eval.episodes,
-                seed=self.cfg.seed + EVAL_SEED_OFFSET,
-                policy_device=self.device,
-            )
-        )
+        means = episode_means(evaluate_run_policy(self.cfg, self.actor, self.cfg.eval.episodes, self.device))
         self.progress["last_eval"] = means["return"]
         self.progress["eval_returns"].append([self.progress["frames"], self.progress["last_eval"]])
         return {f"eval/{name}": value for name, value in means.items()}

@@ -2,6 +2,8 @@
 random draws, so an unchanged policy always gets the same return."""
 
 import json
+import subprocess
+import sys
 
 import pytest
 import torch
@@ -9,7 +11,7 @@ import torch
 from cbdpi.algo.actor import DiscriminatorActor, DiscriminatorNetwork
 from cbdpi.builders import make_env
 from cbdpi.evaluation import evaluate, evaluate_episodes
-from conftest import TINY, ReachTargetEnv, compose_config, run_train
+from conftest import TINY, ReachTargetEnv, compose_config, run_train, train_env
 
 
 def _pendulum_and_random_looking_actor():
@@ -61,3 +63,49 @@ def test_a_run_whose_actor_never_trains_evaluates_the_same_every_time(tmp_path):
     assert result.returncode == 0, result.stderr[-3000:]
     returns = [r for _, r in json.loads((run_dir / "summary.json").read_text())["eval_returns"]]
     assert len(returns) == 3 and len(set(returns)) == 1, returns
+
+
+def _evaluate_cli(*args, cwd):
+    return subprocess.run(
+        [sys.executable, "-m", "cbdpi.evaluation", *map(str, args)],
+        cwd=cwd,
+        env=train_env(),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env", ["Pendulum-v1", "BipedalWalker-v3"])
+def test_a_saved_run_evaluates_again_in_a_fresh_process_to_what_it_logged(tmp_path, env):
+    # evaluated at frames 30, 60 and 90, checkpointed at 90: the checkpoint holds the policy of the
+    # last evaluation. BipedalWalker's Box2D world carries state from episode to episode, so this
+    # holds only because every evaluation plays in an env of its own.
+    run_dir = tmp_path / "run"
+    args = [f"env={env}", *TINY, "collector.total_frames=90", "eval.episodes=2", f"hydra.run.dir={run_dir}"]
+    result = run_train(args, tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    logged = json.loads((run_dir / "summary.json").read_text())["eval_returns"]
+    assert [frame for frame, _ in logged] == [30, 60, 90]
+    result = _evaluate_cli(run_dir, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    again = json.loads(result.stdout)
+    assert again["frames"] == 90 and again["episodes"] == 2 and len(again["per_episode"]) == 2
+    assert again["return"] == logged[-1][1]  # exactly: same start states, same draws
+    # more episodes: the same first two, then more of the same fixed start states
+    more = json.loads(_evaluate_cli(run_dir, "--episodes", 3, cwd=tmp_path).stdout)
+    assert more["per_episode"][:2] == again["per_episode"] and len(more["per_episode"]) == 3
+
+
+def test_evaluating_what_is_not_a_saved_run_says_why_in_one_line(tmp_path):
+    result = _evaluate_cli(tmp_path / "nowhere", cwd=tmp_path)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert result.stderr.strip().splitlines() == [
+        f"cbdpi: error: '{tmp_path / 'nowhere'}': no config.yaml there: not a run directory"
+    ]
+    (tmp_path / "fresh").mkdir()
+    (tmp_path / "fresh" / "config.yaml").write_text("seed: 0\n")
+    result = _evaluate_cli(tmp_path / "fresh", cwd=tmp_path)
+    assert result.returncode == 2 and "no checkpoint to evaluate" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
