@@ -122,9 +122,12 @@ def evaluate_run_policy(cfg, policy, episodes: int, policy_device: torch.device 
     differ from its later ones.
     """
     from cbdpi.builders import make_env
+    from cbdpi.checkpoint import rng_state, set_rng_state
 
     seed = cfg.seed + EVAL_SEED_OFFSET
+    training_rng = rng_state()  # an env's constructor may draw from the global generators
     env = make_env(cfg.env, seed, num_envs=1)
+    set_rng_state(training_rng)
     try:
         return evaluate_episodes(env, policy, episodes, seed=seed, policy_device=policy_device)
     finally:

@@ -109,3 +109,31 @@ def test_evaluating_what_is_not_a_saved_run_says_why_in_one_line(tmp_path):
     result = _evaluate_cli(tmp_path / "fresh", cwd=tmp_path)
     assert result.returncode == 2 and "no checkpoint to evaluate" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_an_evaluation_leaves_the_global_generators_as_they_were(monkeypatch):
+    # even where building its env draws from them: how often a run evaluates never changes its training
+    import random
+
+    import numpy as np
+
+    import cbdpi.builders
+    from cbdpi.checkpoint import rng_state
+    from cbdpi.evaluation import evaluate_run_policy
+
+    real_make_env = cbdpi.builders.make_env
+
+    def make_env_that_draws(*args, **kwargs):
+        torch.rand(3), np.random.rand(), random.random()
+        return real_make_env(*args, **kwargs)
+
+    monkeypatch.setattr(cbdpi.builders, "make_env", make_env_that_draws)
+    cfg = compose_config(["env=Pendulum-v1", *TINY])
+    _, actor = _pendulum_and_random_looking_actor()
+    before = rng_state()
+    [episode] = evaluate_run_policy(cfg, actor, 1)
+    after = rng_state()
+    assert episode.length == 200
+    assert torch.equal(before["torch"], after["torch"])
+    assert all(np.array_equal(a, b) for a, b in zip(before["numpy"], after["numpy"]))
+    assert before["python"] == after["python"]
