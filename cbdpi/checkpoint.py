@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from cbdpi.errors import ConfigError
+from cbdpi.errors import ConfigError, first_line
 
 CHECKPOINT_DIR = "checkpoints"
 LATEST = "LATEST"
@@ -164,9 +164,11 @@ def check_resumable(run_dir: str, total_frames: int) -> None:
         raise finished_error(run_dir, int(frames), total_frames)
 
 
-def load_checkpoint(run_dir: str, replay_buffer=None) -> dict:
+def load_checkpoint(run_dir: str, replay_buffer=None, setting: str | None = None) -> dict:
     """The state of a run's newest checkpoint (and its replay buffer loaded into
-    ``replay_buffer``); a ``ConfigError`` naming ``resume`` where there is none or it is unreadable."""
+    ``replay_buffer``); a ``ConfigError`` naming ``setting`` (default ``resume=<run_dir>``) where
+    it is unreadable, and ``resume`` where there is none."""
+    setting = setting or f"resume={run_dir!r}"
     folder = latest_checkpoint(run_dir)
     if folder is None:
         raise no_checkpoint_error(run_dir)
@@ -178,10 +180,9 @@ def load_checkpoint(run_dir: str, replay_buffer=None) -> dict:
         elif replay_buffer is not None and os.path.isdir(os.path.join(folder, LEGACY_BUFFER_DIR)):
             replay_buffer.loads(os.path.join(folder, LEGACY_BUFFER_DIR))
     except Exception as err:  # truncated zip, bad pickle, missing buffer files: all "corrupt"
-        first_line = (str(err).strip().splitlines() or [type(err).__name__])[0]
-        raise ConfigError(f"resume={run_dir!r}: the checkpoint {folder} is unreadable ({first_line})") from None
+        raise ConfigError(f"{setting}: the checkpoint {folder} is unreadable ({first_line(err)})") from None
     if not isinstance(state, dict) or "frames" not in state:
-        raise ConfigError(f"resume={run_dir!r}: {folder} is not a cbdpi checkpoint")
+        raise ConfigError(f"{setting}: {folder} is not a cbdpi checkpoint")
     return state
 
 

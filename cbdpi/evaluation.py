@@ -142,8 +142,8 @@ def evaluate_run(run_dir: str, episodes: int | None = None, threads: int | None 
     from omegaconf import OmegaConf
 
     from cbdpi.builders import make_agent, make_env, tune_malloc
-    from cbdpi.checkpoint import STATE_FILE, latest_checkpoint
-    from cbdpi.errors import ConfigError
+    from cbdpi.checkpoint import latest_checkpoint, load_checkpoint
+    from cbdpi.errors import ConfigError, first_line
 
     config = os.path.join(run_dir, "config.yaml")
     if not os.path.isfile(config):
@@ -158,17 +158,16 @@ def evaluate_run(run_dir: str, episodes: int | None = None, threads: int | None 
     tune_malloc()
     if threads:
         torch.set_num_threads(threads)
+    state = load_checkpoint(run_dir, setting=repr(run_dir))
     try:
-        state = torch.load(os.path.join(folder, STATE_FILE), map_location="cpu", weights_only=False)
         env = make_env(cfg.env, cfg.seed + EVAL_SEED_OFFSET, num_envs=1)  # for the specs
         actor, loss = make_agent(OmegaConf.merge(cfg, {"compile": False}), env)
         env.close()
         loss.load_state_dict(state["loss"])
     except ConfigError:
         raise
-    except Exception as err:  # an unreadable checkpoint or one of another configuration
-        first_line = (str(err).strip().splitlines() or [type(err).__name__])[0]
-        raise ConfigError(f"{run_dir!r}: cannot load {folder} ({first_line})") from None
+    except Exception as err:  # a checkpoint of another configuration
+        raise ConfigError(f"{run_dir!r}: cannot load {folder} ({first_line(err)})") from None
     played = evaluate_run_policy(cfg, actor, episodes)
     return {
         "run": run_dir,
