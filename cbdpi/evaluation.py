@@ -152,6 +152,9 @@ def evaluate_run(run_dir: str, episodes: int | None = None, threads: int | None 
     if folder is None:
         raise ConfigError(f"{run_dir!r}: no checkpoint to evaluate (checkpoints/LATEST is missing)")
     cfg = OmegaConf.load(config)
+    missing = [key for key in ("seed", "env", "eval.episodes") if OmegaConf.select(cfg, key) is None]
+    if missing:
+        raise ConfigError(f"{run_dir!r}: its config.yaml has no {', '.join(missing)}: not a cbdpi run's configuration")
     episodes = cfg.eval.episodes if episodes is None else episodes
     if episodes < 1:
         raise ConfigError(f"--episodes {episodes}: must be at least 1")

@@ -109,6 +109,14 @@ def test_evaluating_what_is_not_a_saved_run_says_why_in_one_line(tmp_path):
     result = _evaluate_cli(tmp_path / "fresh", cwd=tmp_path)
     assert result.returncode == 2 and "no checkpoint to evaluate" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
+    # a checkpoint beside a config.yaml that is not a run's: one line, not a traceback
+    (tmp_path / "fresh" / "checkpoints" / "000000010").mkdir(parents=True)
+    (tmp_path / "fresh" / "checkpoints" / "LATEST").write_text("000000010")
+    result = _evaluate_cli(tmp_path / "fresh", cwd=tmp_path)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert result.stderr.strip().splitlines() == [
+        f"cbdpi: error: '{tmp_path / 'fresh'}': its config.yaml has no env, eval.episodes: not a cbdpi run's configuration"
+    ]
 
 
 def test_an_evaluation_leaves_the_global_generators_as_they_were(monkeypatch):
