@@ -30,6 +30,7 @@ from torchrl.envs import (
     StepCounter,
     TransformedEnv,
 )
+from torchrl.envs.libs.gym import GymWrapper
 from torchrl.envs.utils import ExplorationType
 from torchrl.record.loggers import get_logger
 
@@ -40,7 +41,7 @@ from cbdpi.algo.loss import CBDPILoss
 from cbdpi.algo.updater import CBDPIUpdater
 from cbdpi.algo.vae import ConditionalVAE
 from cbdpi.baselines.sac import make_sac_agent, make_sac_updater
-from cbdpi.env_state import EpisodeReplay
+from cbdpi.env_state import EpisodeReplay, NewWorldPerEpisode, carries_state_across_episodes
 from cbdpi.errors import ConfigError
 
 
@@ -87,7 +88,24 @@ def make_base_env(env_cfg, device="cpu") -> EnvBase:
         first_line = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise ConfigError(f"env.name={env_cfg.name!r}: cannot create this environment ({first_line})") from None
     check_action_spec(env.action_spec, f"env.name={env_cfg.name!r}")
+    if new_world_per_episode(env_cfg, env):
+        env._env = NewWorldPerEpisode(env._env)  # GymWrapper's simulator; it reads no other copy
     return env
+
+
+def new_world_per_episode(env_cfg, env: EnvBase) -> bool:
+    """``env.new_world_per_episode``: true, false, or auto (true for Gymnasium's Box2D envs)."""
+    setting = env_cfg.get("new_world_per_episode", "auto")
+    gym_env = getattr(env, "_env", None) if isinstance(env, GymWrapper) else None
+    rebuildable = gym_env is not None and getattr(gym_env, "spec", None) is not None
+    if setting == "auto":
+        return rebuildable and carries_state_across_episodes(gym_env)
+    if setting and not rebuildable:
+        raise ConfigError(
+            f"env.new_world_per_episode=true: env.name={env_cfg.name!r} is not a Gymnasium env made "
+            "by name (GymEnv), so it cannot be rebuilt at each reset"
+        )
+    return bool(setting)
 
 
 def check_action_spec(action_spec, where: str = "action_spec") -> None:

@@ -29,6 +29,7 @@ class EnvConfig:
     num_envs: int = MISSING
     parallel: bool = MISSING
     observation_keys: list[str] | None = None
+    new_world_per_episode: Any = "auto"  # "auto", true or false (OmegaConf 2.3 has no Union[str, bool])
 
 
 @dataclass

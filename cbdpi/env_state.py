@@ -7,16 +7,19 @@ classic-control env and every DeepMind Control task): remember the env's random 
 the current episode's reset and the actions taken since, and on resume restore that random state,
 reset, and replay the actions. The env is then in the state it was in when the checkpoint was
 written, its random generator too, and so are TorchRL's transforms (step count, episode return),
-since the replay goes through them. Gymnasium's Box2D envs are deterministic only given their
-history too (one physics world lives as long as the env and carries state across episodes): a
-replay in a new env reproduced every BipedalWalker episode tested, without a guarantee
-(docs/running.md).
+since the replay goes through them.
+
+Gymnasium's Box2D envs keep one physics world for the life of the env, and it carries state from
+one episode to the next, so an episode depends on every episode before it and a replay in a new
+env does not reproduce it; ``NewWorldPerEpisode`` gives such an env a new world at every reset,
+after which an episode depends only on the random state at its reset and its actions.
 """
 
 from __future__ import annotations
 
 import copy
 
+import gymnasium
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, Transform, TransformedEnv
@@ -50,6 +53,33 @@ def _random_source(base_env: EnvBase):
     if task is not None and hasattr(getattr(task, "random", None), "get_state"):
         return (lambda: task.random.get_state()), (lambda state: task.random.set_state(state))
     return None
+
+
+class NewWorldPerEpisode(gymnasium.Wrapper):
+    """Rebuilds the wrapped Gymnasium env (``gymnasium.make`` of its spec) at every reset, handing
+    the new one the old one's random generator (the same object, so seeding and restoring it act
+    as they would on an env that lives on).
+
+    For simulators that carry state across resets, such as Box2D's world (each reset destroys and
+    recreates the bodies, but the world's contact and broad-phase structures live on and change the
+    order in which contacts are solved): with a new world per episode an episode is a function of
+    the random state at its reset and its actions, which exact resume (``restore_env``) needs.
+    Costs one ``gymnasium.make`` per episode (under 1 ms for BipedalWalker).
+    """
+
+    def reset(self, **kwargs):
+        generator = self.env.unwrapped.np_random
+        spec = self.env.spec
+        self.env.close()
+        self.env = gymnasium.make(spec, disable_env_checker=True)
+        self.env.unwrapped.np_random = generator
+        return self.env.reset(**kwargs)
+
+
+def carries_state_across_episodes(gym_env) -> bool:
+    """Whether ``gym_env`` is one of Gymnasium's Box2D envs (BipedalWalker, LunarLander, CarRacing),
+    whose physics world outlives an episode."""
+    return type(gym_env.unwrapped).__module__.startswith("gymnasium.envs.box2d")
 
 
 class EpisodeReplay(Transform):

@@ -119,7 +119,8 @@ def evaluate_run_policy(cfg, policy, episodes: int, policy_device: torch.device 
     random generator: gymnasium's BipedalWalker keeps one Box2D world for its life, and the same
     seed and actions played again after two episodes give another trajectory from the first step
     on. A reused eval env made a run's first evaluation, and any evaluation in a fresh process,
-    differ from its later ones.
+    differ from its later ones. Box2D envs also get a new world per episode
+    (``env.new_world_per_episode``); an env per evaluation covers simulators not known to need one.
     """
     from cbdpi.builders import make_env
     from cbdpi.checkpoint import rng_state, set_rng_state

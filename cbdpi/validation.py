@@ -208,6 +208,10 @@ def validate_config(cfg: Mapping) -> None:
     )
     keys = env.observation_keys
     _require(keys is None or len(keys) >= 1, "env.observation_keys", "must be null or a non-empty list", keys)
+    world = env.new_world_per_episode
+    _require(
+        world == "auto" or isinstance(world, bool), "env.new_world_per_episode", "must be auto, true or false", world
+    )
 
 
 # Settings a resumed run may change: how long it runs and how it uses the machine. Anything else

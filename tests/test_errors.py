@@ -55,6 +55,7 @@ BAD_CONFIGS = [
         "env.observation_keys=['position']: ['position'] not among the env's observations ['observation']",
     ),
     ("env.constructor=torchrl.envs.NoSuchEnv", "env.constructor='torchrl.envs.NoSuchEnv': cannot import it"),
+    ("env.new_world_per_episode=sometimes", "env.new_world_per_episode='sometimes': must be auto, true or false"),
 ]
 if not torch.cuda.is_available():
     BAD_CONFIGS.append(("device=cuda", "device='cuda': CUDA is not available on this machine (use device=cpu or auto)"))

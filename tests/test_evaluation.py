@@ -81,7 +81,7 @@ def _evaluate_cli(*args, cwd):
 def test_a_saved_run_evaluates_again_in_a_fresh_process_to_what_it_logged(tmp_path, env):
     # evaluated at frames 30, 60 and 90, checkpointed at 90: the checkpoint holds the policy of the
     # last evaluation. BipedalWalker's Box2D world carries state from episode to episode, so this
-    # holds only because every evaluation plays in an env of its own.
+    # needs every evaluation in an env of its own and a new world per episode.
     run_dir = tmp_path / "run"
     args = [f"env={env}", *TINY, "collector.total_frames=90", "eval.episodes=2", f"hydra.run.dir={run_dir}"]
     result = run_train(args, tmp_path)

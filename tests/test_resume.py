@@ -272,3 +272,19 @@ def test_resume_with_a_wrapped_around_buffer_equals_straight_run(tmp_path):
     assert end["replay_buffer"]["_writer"] == straight_end["replay_buffer"]["_writer"] == writer
     rows = [TensorDict.load_memmap(Path(latest_checkpoint(str(run))) / "replay_rows") for run in (resumed, straight)]
     assert rows[0].batch_size == (40,) and (rows[0] == rows[1]).all()
+
+
+def test_box2d_resume_mid_episode_equals_straight_run(tmp_path):
+    # BipedalWalker under the warm-up's random actions ends an episode every ~50-150 steps, so the
+    # stop at 200 falls mid-episode after a few: the resumed env must replay that episode in a
+    # world that plays it as the first process's world did (env.new_world_per_episode)
+    overrides = ["env=BipedalWalker-v3", *SMALL[1:], "checkpoint.interval=0", "eval.interval=0"]
+    overrides += ["collector.init_random_frames=150"]
+    longer = compose_config([*overrides, "collector.total_frames=300"])
+    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
+    train(longer, str(straight))
+    train(compose_config([*overrides, "collector.total_frames=200"]), str(resumed))
+    train(longer, str(resumed), resume=True)
+    _assert_same_learning_state(_final_state(resumed), _final_state(straight))
+    rows = [TensorDict.load_memmap(Path(latest_checkpoint(str(run))) / "replay_rows") for run in (resumed, straight)]
+    assert rows[0].batch_size == (300,) and (rows[0] == rows[1]).all()
