@@ -94,18 +94,21 @@ def make_base_env(env_cfg, device="cpu") -> EnvBase:
 
 
 def new_world_per_episode(env_cfg, env: EnvBase) -> bool:
-    """``env.new_world_per_episode``: true, false, or auto (true for Gymnasium's Box2D envs)."""
+    """``env.new_world_per_episode``: true, false, or auto: true for Gymnasium's Box2D envs unless
+    they render (closing a rendering Box2D env quits pygame, which would restart every episode)."""
     setting = env_cfg.get("new_world_per_episode", "auto")
+    if setting not in ("auto", True, False):
+        raise ConfigError(f"env.new_world_per_episode={setting!r}: must be auto, true or false")
     gym_env = getattr(env, "_env", None) if isinstance(env, GymWrapper) else None
-    rebuildable = gym_env is not None and getattr(gym_env, "spec", None) is not None
+    rebuildable = gym_env is not None and getattr(gym_env, "spec", None) is not None and not env._is_batched
     if setting == "auto":
-        return rebuildable and carries_state_across_episodes(gym_env)
+        return rebuildable and carries_state_across_episodes(gym_env) and gym_env.unwrapped.render_mode is None
     if setting and not rebuildable:
         raise ConfigError(
-            f"env.new_world_per_episode=true: env.name={env_cfg.name!r} is not a Gymnasium env made "
-            "by name (GymEnv), so it cannot be rebuilt at each reset"
+            f"env.new_world_per_episode=true: env.name={env_cfg.name!r} is not a single Gymnasium env "
+            "made by name (GymEnv), so it cannot be rebuilt at each reset"
         )
-    return bool(setting)
+    return setting
 
 
 def check_action_spec(action_spec, where: str = "action_spec") -> None:

@@ -19,7 +19,7 @@ env:                   # the env file (conf/env/) gives name/constructor/kwargs
   parallel: false
   observation_keys: null  # entries to concatenate into "observation" (e.g. DeepMind Control)
   max_episode_steps: null
-  new_world_per_episode: auto  # true: a new simulator at every reset (auto: for Box2D envs, whose world outlives an episode)
+  new_world_per_episode: auto  # true: a new simulator at every reset (auto: Box2D envs that do not render; their world outlives an episode)
   kwargs: {}
 
 collector:

@@ -24,25 +24,37 @@ def play_episodes(env, episodes: int, extra_steps: int):
     return td
 
 
-@pytest.mark.parametrize("earlier_episodes", [1, 2])
-def test_box2d_episode_replays_exactly_after_earlier_episodes(earlier_episodes):
-    # BipedalWalker's physics world outlives an episode; replaying the current episode in a new
-    # env reproduced it only with a new world per episode (here a reused world differed from the
-    # first restored observation on, after one earlier episode)
-    cfg = compose_config(["env=BipedalWalker-v3"])
+def replay_matches(new_world: bool, earlier_episodes: int, seed: int) -> bool:
+    """Whether a BipedalWalker episode, ``earlier_episodes`` episodes and 25 random steps into the
+    env's life, restores by replay in a new env: the restored observation and the next 40 steps."""
+    cfg = compose_config(["env=BipedalWalker-v3", f"env.new_world_per_episode={str(new_world).lower()}"])
     env = make_env(cfg.env, 3)
-    torch.manual_seed(earlier_episodes)
+    torch.manual_seed(seed)
     td = play_episodes(env, earlier_episodes, extra_steps=25)
     state = env_state(env)
+    assert len(state["actions"]) == 25  # mid-episode
     copy = make_env(cfg.env, 99)  # another seed and no history: only the restored state can agree
     td_copy = restore_env(copy, state)
-    assert torch.equal(td_copy["observation"], td["observation"])
+    if not torch.equal(td_copy["observation"], td["observation"]):
+        return False
     for _ in range(40):
         action = env.action_spec.rand()
         out, td = env.step_and_maybe_reset(td.set("action", action))
         out_copy, td_copy = copy.step_and_maybe_reset(td_copy.set("action", action))
-        assert torch.equal(out["next", "observation"], out_copy["next", "observation"])
-        assert torch.equal(out["next", "reward"], out_copy["next", "reward"])
+        if not (
+            torch.equal(out["next", "observation"], out_copy["next", "observation"])
+            and torch.equal(out["next", "reward"], out_copy["next", "reward"])
+        ):
+            return False
+    return True
+
+
+@pytest.mark.parametrize("earlier_episodes, seed", [(1, 1), (3, 4)])
+def test_box2d_episode_replays_exactly_after_earlier_episodes(earlier_episodes, seed):
+    # BipedalWalker's physics world outlives an episode: with the world Gymnasium keeps, these
+    # episodes replay differently in a new env (the control); with a new world per episode, exactly
+    assert not replay_matches(False, earlier_episodes, seed)
+    assert replay_matches(True, earlier_episodes, seed)
 
 
 def test_which_envs_get_a_new_world_per_episode():
@@ -53,8 +65,11 @@ def test_which_envs_get_a_new_world_per_episode():
     assert not wrapped("env=Pendulum-v1")  # auto: classic control holds nothing across resets
     assert not wrapped("env=BipedalWalker-v3", "env.new_world_per_episode=false")
     assert wrapped("env=Pendulum-v1", "env.new_world_per_episode=true")
+    assert not wrapped("env=BipedalWalker-v3", "+env.kwargs.render_mode=rgb_array")  # auto: closing quits pygame
     cfg = OmegaConf.create({"name": "reach", "new_world_per_episode": True})
-    with pytest.raises(ConfigError, match=r"^env.new_world_per_episode=true: env.name='reach' is not a Gymnasium env"):
+    with pytest.raises(
+        ConfigError, match=r"^env.new_world_per_episode=true: env.name='reach' is not a single Gymnasium"
+    ):
         new_world_per_episode(cfg, ReachTargetEnv())
     assert not new_world_per_episode(
         OmegaConf.create({"name": "reach", "new_world_per_episode": "auto"}), ReachTargetEnv()

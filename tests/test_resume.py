@@ -274,17 +274,22 @@ def test_resume_with_a_wrapped_around_buffer_equals_straight_run(tmp_path):
     assert rows[0].batch_size == (40,) and (rows[0] == rows[1]).all()
 
 
-def test_box2d_resume_mid_episode_equals_straight_run(tmp_path):
-    # BipedalWalker under the warm-up's random actions ends an episode every ~50-150 steps, so the
-    # stop at 200 falls mid-episode after a few: the resumed env must replay that episode in a
-    # world that plays it as the first process's world did (env.new_world_per_episode)
+@pytest.mark.parametrize("new_world", [True, False], ids=["new-world-per-episode", "one-world-control"])
+def test_box2d_resume_mid_episode_equals_straight_run(tmp_path, new_world):
+    # A Box2D world outlives an episode, and before the episode under way at the stop the straight
+    # run's env did other things in its world (resets, earlier episodes) than the resumed run's new
+    # env does before replaying it. With a new world per episode the replay is exact; with the one
+    # world Gymnasium keeps, the resumed run drifts from the straight one (the control).
     overrides = ["env=BipedalWalker-v3", *SMALL[1:], "checkpoint.interval=0", "eval.interval=0"]
-    overrides += ["collector.init_random_frames=150"]
+    overrides += ["collector.init_random_frames=150", f"env.new_world_per_episode={str(new_world).lower()}"]
     longer = compose_config([*overrides, "collector.total_frames=300"])
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
     train(longer, str(straight))
     train(compose_config([*overrides, "collector.total_frames=200"]), str(resumed))
+    assert len(_final_state(resumed)["env"]["actions"]) > 0  # stopped mid-episode
     train(longer, str(resumed), resume=True)
-    _assert_same_learning_state(_final_state(resumed), _final_state(straight))
     rows = [TensorDict.load_memmap(Path(latest_checkpoint(str(run))) / "replay_rows") for run in (resumed, straight)]
-    assert rows[0].batch_size == (300,) and (rows[0] == rows[1]).all()
+    assert rows[0].batch_size == (300,) and (rows[0][:200] == rows[1][:200]).all()
+    assert bool((rows[0] == rows[1]).all()) == new_world
+    if new_world:
+        _assert_same_learning_state(_final_state(resumed), _final_state(straight))
