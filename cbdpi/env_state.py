@@ -61,9 +61,9 @@ class NewWorldPerEpisode(gymnasium.Wrapper):
     as they would on an env that lives on).
 
     For simulators that carry state across resets, such as Box2D's world (each reset destroys and
-    recreates the bodies, but the world's contact and broad-phase structures live on and change the
-    order in which contacts are solved): with a new world per episode an episode is a function of
-    the random state at its reset and its actions, which exact resume (``restore_env``) needs.
+    recreates the bodies, but the same random state and actions after other episodes give another
+    trajectory): with a new world per episode an episode is a function of the random state at its
+    reset and its actions, which exact resume (``restore_env``) needs.
     Costs one ``gymnasium.make`` per episode (under 1 ms for BipedalWalker).
     """
 
