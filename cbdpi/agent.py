@@ -29,7 +29,7 @@ from tensordict import TensorDict
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 
-from cbdpi.builders import make_agent, make_replay_buffer, make_updater, resolve_device, tune_malloc
+from cbdpi.builders import make_agent, make_replay_buffer, make_updater, resolve_device, tune_cpu
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 
@@ -67,7 +67,7 @@ def make_cbdpi(
     (e.g. ``["env=Pendulum-v1", "critics=8"]``; ``env=...`` picks an env file's hyper-parameters,
     the env itself is ``env``). ``device``: default the configuration's (``auto``)."""
     cfg = compose_config(overrides)
-    tune_malloc()
+    tune_cpu()
     actor, loss = make_agent(cfg, env, resolve_device(device or cfg.device))
     updater = make_updater(cfg, loss)
     return CBDPIAgent(cfg, actor, loss, updater, make_replay_buffer(cfg, scratch_dir))

@@ -45,6 +45,32 @@ from cbdpi.env_state import EpisodeReplay, NewWorldPerEpisode, carries_state_acr
 from cbdpi.errors import ConfigError
 
 
+def tune_cpu() -> None:
+    """The process-wide CPU settings the fast path is measured with: ``tune_malloc`` and flushing
+    denormal floats to zero.
+
+    Denormals (fp32 magnitudes below 1.2e-38) take x86 cores tens of times longer per operation,
+    and training makes them (2473 of the 1.46M values in a 16-critic run's networks and optimiser
+    states at 5k frames; plausibly from saturated sigmoids and underflowing Adam moments). Flushed
+    to zero (FTZ/DAZ), that run's update took 0.68 s instead of 0.82 s on one thread
+    (``benchmarks/trained_update.py``). The values flushed are below anything the algorithm can
+    tell from zero.
+
+    PyTorch sets the flag on the calling thread, and the OpenMP worker threads copy it when they
+    are created, at torch's first multi-threaded operation: call this before that. Where the
+    workers already exist, it says so in one warning line (they keep computing denormals).
+    """
+    tune_malloc()
+    torch.set_flush_denormal(True)
+    probe = torch.full((1 << 20,), 1e-30) * 1e-10  # 1e-40: denormal, split across the threads
+    if bool((probe != 0).any()):
+        print(
+            "cbdpi: warning: denormals are flushed on this thread only (torch's worker threads existed "
+            "already): call cbdpi.builders.tune_cpu() before torch's first multi-threaded operation",
+            file=sys.stderr,
+        )
+
+
 def tune_malloc() -> None:
     """Keep freed memory in glibc's heap instead of returning it to the OS after every op.
 

@@ -142,7 +142,7 @@ def evaluate_run(run_dir: str, episodes: int | None = None, threads: int | None 
     (when one fell there)."""
     from omegaconf import OmegaConf
 
-    from cbdpi.builders import make_agent, make_env, tune_malloc
+    from cbdpi.builders import make_agent, make_env, tune_cpu
     from cbdpi.checkpoint import latest_checkpoint, load_checkpoint
     from cbdpi.errors import ConfigError, first_line
 
@@ -159,7 +159,7 @@ def evaluate_run(run_dir: str, episodes: int | None = None, threads: int | None 
     episodes = cfg.eval.episodes if episodes is None else episodes
     if episodes < 1:
         raise ConfigError(f"--episodes {episodes}: must be at least 1")
-    tune_malloc()
+    tune_cpu()
     if threads:
         torch.set_num_threads(threads)
     state = load_checkpoint(run_dir, setting=repr(run_dir))

@@ -31,7 +31,7 @@ from cbdpi.builders import (
     make_replay_buffer,
     make_updater,
     resolve_device,
-    tune_malloc,
+    tune_cpu,
 )
 from cbdpi.checkpoint import (
     finished_error,
@@ -95,7 +95,7 @@ class Run:
     def __init__(self, cfg: DictConfig, run_dir: str, resume: bool = False):
         validate_config(cfg)
         self.cfg, self.run_dir, self.resuming = cfg, run_dir, resume
-        tune_malloc()
+        tune_cpu()
         torch.manual_seed(cfg.seed)
         np.random.seed(cfg.seed)
         random.seed(cfg.seed)

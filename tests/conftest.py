@@ -16,6 +16,9 @@ from cbdpi.algo.box import ActionBox
 from cbdpi.algo.critics import CriticEnsemble
 from cbdpi.algo.loss import CBDPILoss
 from cbdpi.algo.vae import ConditionalVAE
+from cbdpi.builders import tune_cpu
+
+tune_cpu()  # as every entry point does, before torch's worker threads exist (see its docstring)
 
 
 def make_loss(num_critics=3, obs_dim=5, action_dim=2, hidden=(16,), rho=4.0, compile=False, **kwargs):
