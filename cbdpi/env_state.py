@@ -18,6 +18,7 @@ after which an episode depends only on the random state at its reset and its act
 from __future__ import annotations
 
 import copy
+import sys
 
 import gymnasium
 import torch
@@ -165,8 +166,20 @@ def restore_env(env: EnvBase, state: dict) -> TensorDictBase:
     _, put = replay._source()
     put(state["rng_before_reset"])
     td = env.reset()
-    for action in state["actions"]:
+    actions = state["actions"]
+    for step, action in enumerate(actions):
         td.set("action", action.clone())
-        td = step_mdp(env.step(td), exclude_action=True)
+        td = env.step(td)
+        ended = bool(td["next", "done"].any())
+        td = step_mdp(td, exclude_action=True)
+        if ended and step < len(actions) - 1:
+            # the episode went another way than it did (a simulator with state the replay cannot
+            # restore): stepping an ended episode on would add made-up steps to its return
+            print(
+                f"cbdpi: warning: the env ended its episode after {step + 1} of the {len(actions)} steps "
+                "replayed, so it did not replay exactly; resuming with a new episode",
+                file=sys.stderr,
+            )
+            return env.reset()
     put(state["rng_now"])  # identical after the replay for deterministic envs; set it anyway
     return td

@@ -87,3 +87,47 @@ def test_a_new_world_keeps_the_random_generator_and_the_start_states():
     assert env.unwrapped.np_random is generator and env.unwrapped.world is not world
     plain.step(env.action_space.sample())
     assert np.array_equal(second, plain.reset()[0])  # the first observation reads the new terrain only
+
+
+class ResetCountingEnv(gymnasium.Env):
+    """An env with history: an episode lasts 3 steps per reset the env object has done before it,
+    so the same episode replayed in a new env ends sooner."""
+
+    observation_space = gymnasium.spaces.Box(-1e6, 1e6, (1,), np.float32)
+    action_space = gymnasium.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def __init__(self):
+        self.resets = 0
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.resets, self.t = self.resets + 1, 0
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.full(1, self.t, np.float32), -1.0, self.t >= 3 * self.resets, False, {}
+
+
+def test_a_replay_that_ends_its_episode_early_resumes_with_a_new_one(capfd):
+    from torchrl.envs import GymWrapper, InitTracker, RewardSum, StepCounter, TransformedEnv
+    from torchrl.envs.transforms import Compose
+
+    from cbdpi.env_state import EpisodeReplay
+
+    def make():
+        env = TransformedEnv(
+            GymWrapper(ResetCountingEnv()), Compose(EpisodeReplay(), InitTracker(), StepCounter(), RewardSum())
+        )
+        env.set_seed(0)  # a reset: the next episodes of this env last 6, 9, ... steps
+        return env
+
+    env = make()
+    td = env.reset()
+    for _ in range(6 + 7):  # a 6-step episode, then 7 steps into the 9-step one
+        td = env.step_and_maybe_reset(td.set("action", torch.zeros(1)))[1]
+    state = env_state(env)
+    assert len(state["actions"]) == 7
+    restored = restore_env(make(), state)  # this env's episode ends after 6 replayed steps
+    assert restored["step_count"].item() == 0 and restored["episode_reward"].item() == 0  # a new episode
+    assert "ended its episode after 6 of the 7 steps replayed" in capfd.readouterr().err
