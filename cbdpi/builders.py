@@ -42,7 +42,7 @@ from cbdpi.algo.updater import CBDPIUpdater
 from cbdpi.algo.vae import ConditionalVAE
 from cbdpi.baselines.sac import make_sac_agent, make_sac_updater
 from cbdpi.env_state import EpisodeReplay, NewWorldPerEpisode, carries_state_across_episodes
-from cbdpi.errors import ConfigError
+from cbdpi.errors import ConfigError, first_line
 
 
 def tune_cpu() -> None:
@@ -111,8 +111,7 @@ def make_base_env(env_cfg, device="cpu") -> EnvBase:
     try:
         env = constructor(env_cfg.name, device=device, **kwargs)
     except Exception as err:  # gymnasium raises several types; all mean "cannot make this env"
-        first_line = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise ConfigError(f"env.name={env_cfg.name!r}: cannot create this environment ({first_line})") from None
+        raise ConfigError(f"env.name={env_cfg.name!r}: cannot create this environment ({first_line(err)})") from None
     check_action_spec(env.action_spec, f"env.name={env_cfg.name!r}")
     if new_world_per_episode(env_cfg, env):
         env._env = NewWorldPerEpisode(env._env)  # GymWrapper's simulator; it reads no other copy
@@ -122,9 +121,7 @@ def make_base_env(env_cfg, device="cpu") -> EnvBase:
 def new_world_per_episode(env_cfg, env: EnvBase) -> bool:
     """``env.new_world_per_episode``: true, false, or auto: true for Gymnasium's Box2D envs unless
     they render (closing a rendering Box2D env quits pygame, which would restart every episode)."""
-    setting = env_cfg.get("new_world_per_episode", "auto")
-    if setting not in ("auto", True, False):
-        raise ConfigError(f"env.new_world_per_episode={setting!r}: must be auto, true or false")
+    setting = env_cfg.get("new_world_per_episode", "auto")  # its values: validate_config
     gym_env = getattr(env, "_env", None) if isinstance(env, GymWrapper) else None
     rebuildable = gym_env is not None and getattr(gym_env, "spec", None) is not None and not env._is_batched
     if setting == "auto":
