@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import torch
 from omegaconf import OmegaConf
+from torchrl.envs import Compose, GymWrapper, InitTracker, RewardSum, StepCounter, TransformedEnv
 
 from cbdpi.builders import make_base_env, make_env, new_world_per_episode
-from cbdpi.env_state import NewWorldPerEpisode, env_state, restore_env
+from cbdpi.env_state import EpisodeReplay, NewWorldPerEpisode, env_state, restore_env
 from cbdpi.errors import ConfigError
 from conftest import ReachTargetEnv, compose_config
 
@@ -110,11 +111,6 @@ class ResetCountingEnv(gymnasium.Env):
 
 
 def test_a_replay_that_ends_its_episode_early_resumes_with_a_new_one(capfd):
-    from torchrl.envs import GymWrapper, InitTracker, RewardSum, StepCounter, TransformedEnv
-    from torchrl.envs.transforms import Compose
-
-    from cbdpi.env_state import EpisodeReplay
-
     def make():
         env = TransformedEnv(
             GymWrapper(ResetCountingEnv()), Compose(EpisodeReplay(), InitTracker(), StepCounter(), RewardSum())
