@@ -47,8 +47,12 @@ def rss_mb(pid: int | str = "self") -> float | None:
     return None
 
 
-def peak_rss_mb() -> float:
-    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+def peak_rss_mb(*seen: float | None) -> float:
+    """The process's peak RSS: getrusage's, or the current or an earlier RSS reading (``seen``)
+    where that is higher. The kernel's peak can trail an RSS read a moment earlier (measured: 529.6
+    against 529.8 MB); a peak is never below an RSS the process had."""
+    readings = [rss_mb(), *seen]
+    return max([round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)] + [r for r in readings if r])
 
 
 def make_actor():
@@ -84,7 +88,7 @@ def part_act(args) -> dict:
     return {
         "act_observations": args.observations,
         "act_rss_before_mb": before,
-        "act_peak_rss_mb": peak_rss_mb(),
+        "act_peak_rss_mb": peak_rss_mb(before),
         "act_rss_after_mb": rss_mb(),
         "act_seconds": round(seconds, 2),
     }
