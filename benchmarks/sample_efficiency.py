@@ -1,47 +1,94 @@
-"""Sample-efficiency grid: train.py Hydra multiruns over seeds, then curves and a table.
+"""Sample-efficiency grid: one train.py run per (cell, seed), resumed where it stopped; curves and a table.
 
-    python benchmarks/sample_efficiency.py --grid pendulum [--seeds 0,1,2] [--jobs 3] [OVERRIDE ...]
-    python benchmarks/sample_efficiency.py --grid pendulum,ablations --dry-run   # print the commands
-    python benchmarks/sample_efficiency.py --plot-only                           # plot what --out holds
+    python benchmarks/sample_efficiency.py --grid pendulum [--seeds 0,1,2] [--jobs 2] [OVERRIDE ...]
+    python benchmarks/sample_efficiency.py --grid bipedal --jobs 2 --until 25000  # every seed to 25k first
+    python benchmarks/sample_efficiency.py --grid pendulum,ablations --dry-run    # print the commands
+    python benchmarks/sample_efficiency.py --plot-only                            # plot what --out holds
+    python benchmarks/sample_efficiency.py --out ~/runs --export docs/runs        # the small results, to commit
 
-Each (env, algo, overrides) cell of a preset is one ``python train.py -m ... seed=0,1,2`` sweep
-into ``<out>/<env>/<cell>/<job>``; extra OVERRIDEs (e.g. ``collector.total_frames=5000``) go to
-every command. At the end ``cbdpi.plot`` reads everything under ``--out`` and writes
-``docs/sample_efficiency.png`` and ``docs/sample_efficiency.md``. The grids take hours on a CPU.
+Each (env, algo, overrides) cell of a preset runs one ``train.py`` process per seed in
+``<out>/<env>/<cell>/<seed>``, ``--jobs`` of them at a time. Run again, the same command goes on
+where it stopped: a finished run is skipped, a checkpointed one resumed (``train.py resume=``), so
+runs of many hours survive a stop of the machine up to their last checkpoint. Ctrl-C or SIGTERM
+stops the runs in flight with a checkpoint each (exit status 75). Extra OVERRIDEs (e.g.
+``collector.total_frames=5000``) go to every run. At the end ``cbdpi.plot`` reads everything under
+``--out`` and writes ``docs/sample_efficiency.png`` and ``docs/sample_efficiency.md``. The grids
+take hours on a CPU.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import shlex
+import shutil
+import signal
 import subprocess
 import sys
+import time
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from cbdpi import plot  # noqa: E402
+from cbdpi.checkpoint import CHECKPOINT_DIR, LOCK_FILE, checkpoint_frames, running_pid  # noqa: E402
+from cbdpi.run import EXIT_STOPPED  # noqa: E402
+from cbdpi.validation import RESUME_OVERRIDES  # noqa: E402
 
-# preset -> cells (env, algo, overrides)
+
+@dataclass(frozen=True)
+class Cell:
+    """One configuration of a grid. ``overrides`` say what it is (its directory is named after
+    them); ``schedule`` how long it runs and how often it evaluates and checkpoints, settings a
+    resume may change (cbdpi/validation.py), so they stay out of the name."""
+
+    env: str
+    algo: str
+    overrides: tuple[str, ...] = ()
+    schedule: tuple[str, ...] = ()
+
+    @property
+    def name(self) -> str:
+        return cell_name(self.algo, self.overrides)
+
+
+# the paper's comparison on BipedalWalker-v3 (4.2): its SAC settings (algo=sac) to 100k frames
+BIPEDAL_SCHEDULE = ("collector.total_frames=100000", "eval.interval=5000")
 GRIDS = {
-    "pendulum": [("Pendulum-v1", "cbdpi", ()), ("Pendulum-v1", "sac", ())],
+    "pendulum": [Cell("Pendulum-v1", "cbdpi"), Cell("Pendulum-v1", "sac")],
     # the same CBDPI config with the critic fits in bf16 (precision), against "pendulum"'s fp32
-    "pendulum-bf16": [("Pendulum-v1", "cbdpi", ("precision=bf16",))],
+    "pendulum-bf16": [Cell("Pendulum-v1", "cbdpi", ("precision=bf16",))],
     # Eq. 4's critic learning rate: 1.0 makes the target r + gamma V(s') (docs/results.md)
-    "pendulum-alpha": [("Pendulum-v1", "cbdpi", ("loss.alpha=1.0",))],
-    "mountaincar": [("MountainCarContinuous-v0", "cbdpi", ()), ("MountainCarContinuous-v0", "sac", ())],
+    "pendulum-alpha": [Cell("Pendulum-v1", "cbdpi", ("loss.alpha=1.0",))],
+    "mountaincar": [Cell("MountainCarContinuous-v0", "cbdpi"), Cell("MountainCarContinuous-v0", "sac")],
     "ablations": [
-        ("Pendulum-v1", "cbdpi", ("network.dueling=false",)),
-        ("Pendulum-v1", "cbdpi", ("loss.stabilize=false",)),
-        ("Pendulum-v1", "cbdpi", ("actor.kind=vae",)),
+        Cell("Pendulum-v1", "cbdpi", ("network.dueling=false",)),
+        Cell("Pendulum-v1", "cbdpi", ("loss.stabilize=false",)),
+        Cell("Pendulum-v1", "cbdpi", ("actor.kind=vae",)),
     ],
-    # the paper's comparison (4.2): CBDPI with every default (16 critics...) against the paper's SAC
+    # CBDPI with every default (the paper's 16 critics...) against the paper's SAC; 16 critics cost
+    # ~0.5-0.8 s per env step on a 2-core CPU (docs/performance.md): 50k frames, a checkpoint per 2.5k
     "bipedal": [
-        ("BipedalWalker-v3", "cbdpi", ("critics=16",)),
-        ("BipedalWalker-v3", "sac", ()),
+        Cell(
+            "BipedalWalker-v3",
+            "cbdpi",
+            ("critics=16",),
+            ("collector.total_frames=50000", "eval.interval=5000", "checkpoint.interval=2500"),
+        ),
+        Cell("BipedalWalker-v3", "sac", (), (*BIPEDAL_SCHEDULE, "checkpoint.interval=10000")),
+    ],
+    # CBDPI sized for a CPU: 4 critics, batch 256, every other setting the paper's
+    "bipedal-cpu": [
+        Cell(
+            "BipedalWalker-v3",
+            "cbdpi",
+            ("critics=4", "replay_buffer.batch_size=256"),
+            (*BIPEDAL_SCHEDULE, "checkpoint.interval=5000"),
+        ),
     ],
 }
 THRESHOLDS = {"Pendulum-v1": -200.0, "MountainCarContinuous-v0": 90.0}
@@ -68,32 +115,181 @@ def cell_name(algo: str, overrides) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", "_".join([algo, *overrides]))
 
 
-def commands(grids, seeds: str, out: Path, jobs: int = 1, extra=()) -> list[list[str]]:
-    """One train.py multirun command per cell of the presets ``grids``, in order."""
-    launcher = []
-    if jobs > 1:
-        launcher = ["hydra/launcher=joblib", f"hydra.launcher.n_jobs={jobs}"]
-        if not any(o.split("=", 1)[0] == "threads" for o in extra):
-            launcher.append(f"threads={max(1, (os.cpu_count() or 1) // jobs)}")  # no oversubscription
-    cmds = []
-    for grid in grids:
-        for env, algo, overrides in GRIDS[grid]:
-            sweep_dir = out / env / cell_name(algo, overrides)
-            cmds.append(
-                [
-                    sys.executable,
-                    str(ROOT / "train.py"),
-                    "-m",
-                    f"env={env}",
-                    f"algo={algo}",
-                    f"seed={seeds}",
-                    f"hydra.sweep.dir={sweep_dir}",
-                    *overrides,
-                    *launcher,
-                    *extra,
-                ]
+def setting(overrides, key: str) -> str | None:
+    """The value the last ``key=value`` of ``overrides`` gives, or None."""
+    values = [o.split("=", 1)[1] for o in overrides if o.split("=", 1)[0] == key]
+    return values[-1] if values else None
+
+
+NO_CHECKPOINT = "(a run that saved no checkpoint is there: it is moved aside)"
+
+
+@dataclass
+class Job:
+    """One run of a cell: what to do with its directory (start, resume, skip) and the command."""
+
+    cell: Cell
+    seed: int
+    run_dir: Path
+    action: str  # "start" | "resume" | "skip"
+    command: list[str]
+    note: str = ""
+
+
+def plan(
+    cell: Cell,
+    seed: int,
+    out: Path,
+    extra=(),
+    until: int | None = None,
+    threads: int | None = None,
+    checkout: Path = ROOT,
+) -> Job:
+    """The next step of one run, from what its directory holds."""
+    run_dir = out / cell.env / cell.name / str(seed)
+    schedule = [*cell.schedule, *extra]
+    target = setting(schedule, "collector.total_frames")
+    frames = int(target.replace("_", "")) if target is not None else None
+    if until is not None:
+        frames = until if frames is None else min(frames, until)
+        schedule.append(f"collector.total_frames={frames}")
+    if threads is not None and setting(schedule, "threads") is None:
+        schedule.append(f"threads={threads}")
+    python = checkout / ".venv" / "bin" / "python"
+    base = [str(python) if python.exists() and checkout != ROOT else sys.executable, str(checkout / "train.py")]
+    pid = running_pid(str(run_dir))
+    if pid is not None:
+        return Job(cell, seed, run_dir, "skip", [], f"in flight (process {pid or '?'}): left alone")
+    saved = checkpoint_frames(str(run_dir))
+    summary = _summary(run_dir)
+    finished = summary is not None and not summary.get("interrupted", True)
+    if saved is not None and ((frames is not None and saved >= frames) or (frames is None and finished)):
+        return Job(cell, seed, run_dir, "skip", [], f"done ({saved} frames)")
+    if saved is not None:
+        # the rest (the cell's overrides, extra ones such as critics=2) is the saved run's own
+        resumable = [o for o in schedule if o.split("=", 1)[0] in RESUME_OVERRIDES]
+        return Job(cell, seed, run_dir, "resume", [*base, f"resume={run_dir}", *resumable], f"from {saved} frames")
+    command = [
+        *base,
+        f"env={cell.env}",
+        f"algo={cell.algo}",
+        f"seed={seed}",
+        f"hydra.run.dir={run_dir}",
+        *cell.overrides,
+        *schedule,
+    ]
+    note = NO_CHECKPOINT if _has_files(run_dir) else ""
+    return Job(cell, seed, run_dir, "start", command, note)
+
+
+def _summary(run_dir: Path) -> dict | None:
+    try:
+        return json.loads((run_dir / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _has_files(run_dir: Path) -> bool:
+    return run_dir.is_dir() and any(run_dir.iterdir())
+
+
+def set_aside(run_dir: Path) -> Path:
+    """Move a run directory without a checkpoint out of the way (its logs would be appended to)."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    target = run_dir.with_name(f"{run_dir.name}.no-checkpoint-{stamp}")
+    run_dir.rename(target)
+    return target
+
+
+class Queue:
+    """Runs jobs ``jobs`` at a time; a stop signal reaches each run once, as SIGTERM, which
+    train.py answers with a checkpoint."""
+
+    def __init__(self, jobs: int, checkout: Path, log_to_files: bool):
+        self.jobs, self.checkout, self.log_to_files = jobs, checkout, log_to_files
+        self.running: dict[subprocess.Popen, Job] = {}
+        self.failed: list[str] = []
+        self.stopping = False
+
+    def stop(self, signum, frame) -> None:
+        if not self.stopping:
+            print(
+                f"sample_efficiency: {signal.Signals(signum).name}: stopping the runs with a checkpoint each",
+                file=sys.stderr,
+                flush=True,
             )
-    return cmds
+        self.stopping = True
+        for process in self.running:
+            if process.poll() is None:
+                process.send_signal(signal.SIGTERM)
+
+    def start(self, job: Job) -> None:
+        if job.note == NO_CHECKPOINT:
+            print(
+                f"sample_efficiency: {job.run_dir} had no checkpoint: moved to {set_aside(job.run_dir)}",
+                file=sys.stderr,
+            )
+        output = None
+        if self.log_to_files:
+            job.run_dir.parent.mkdir(parents=True, exist_ok=True)
+            output = open(job.run_dir.parent / f"{job.seed}.out", "a")
+        print(f"sample_efficiency: {job.action} {job.run_dir} {job.note}".rstrip(), file=sys.stderr, flush=True)
+        # a session of its own: a Ctrl-C in the terminal reaches the queue only, which passes it on
+        # once (a second signal would stop train.py without a checkpoint)
+        process = subprocess.Popen(job.command, cwd=self.checkout, stdout=output, stderr=output, start_new_session=True)
+        if output is not None:
+            output.close()
+        self.running[process] = job
+
+    def reap(self) -> None:
+        for process, job in list(self.running.items()):
+            status = process.poll()
+            if status is None:
+                continue
+            del self.running[process]
+            if status == 0:
+                print(f"sample_efficiency: finished {job.run_dir}", file=sys.stderr, flush=True)
+            elif status == EXIT_STOPPED and self.stopping:
+                print(f"sample_efficiency: stopped {job.run_dir} with a checkpoint", file=sys.stderr, flush=True)
+            else:
+                self.failed.append(f"{job.run_dir} (exit status {status})")
+                print(f"sample_efficiency: failed: {self.failed[-1]}", file=sys.stderr, flush=True)
+
+    def run(self, pending: list[Job]) -> int:
+        handlers = {s: signal.signal(s, self.stop) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            while (pending and not self.stopping) or self.running:
+                while pending and not self.stopping and len(self.running) < self.jobs:
+                    self.start(pending.pop(0))
+                time.sleep(0.5)
+                self.reap()
+        finally:
+            for s, handler in handlers.items():
+                signal.signal(s, handler)
+        return EXIT_STOPPED if self.stopping else 0
+
+
+# what a run directory holds that is worth keeping in a repository: logs, configs, summaries
+RESULT_SUFFIXES = (".csv", ".json", ".yaml", ".log")
+NOT_RESULTS = (CHECKPOINT_DIR, "replay_buffer", "wandb", LOCK_FILE)
+
+
+def export_results(out: Path, dest: Path) -> int:
+    """Copy the small results of every run under ``out`` to ``dest``, laid out the same (so that
+    ``cbdpi.plot`` reads them there): no checkpoint, buffer, lock or wandb files, and nothing of a
+    run set aside for having no checkpoint. Returns the number of files copied."""
+    copied = 0
+    for path in sorted(out.rglob("*")):
+        relative = path.relative_to(out)
+        if not path.is_file() or path.suffix not in RESULT_SUFFIXES:
+            continue
+        if any(part in NOT_RESULTS or ".no-checkpoint-" in part for part in relative.parts):
+            continue
+        target = dest / relative
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(path, target)
+        copied += 1
+    return copied
 
 
 def _grids(value: str) -> list[str]:
@@ -109,11 +305,30 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--grid", type=_grids, default=["pendulum"], help=f"preset(s), comma-separated: {', '.join(GRIDS)}"
     )
-    parser.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (one sweep job each)")
+    parser.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (one run each)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "runs", help="where the runs go")
-    parser.add_argument("--jobs", type=int, default=1, help="parallel jobs per sweep (Hydra's joblib launcher)")
+    parser.add_argument("--jobs", type=int, default=1, help="runs at a time (each gets cores/jobs threads)")
+    parser.add_argument(
+        "--until",
+        type=int,
+        default=None,
+        help="run every run to at most this many frames now (e.g. every seed to 25k first)",
+    )
+    parser.add_argument(
+        "--checkout",
+        type=Path,
+        default=ROOT,
+        help="run train.py of this checkout (and its .venv), e.g. one pinned for long runs",
+    )
     parser.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     parser.add_argument("--plot-only", action="store_true", help="run nothing; plot what --out holds")
+    parser.add_argument(
+        "--export",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="run nothing; copy the runs' small results under --out (CSV logs, configs, summaries) to DIR",
+    )
     parser.add_argument("--png", type=Path, default=ROOT / "docs" / "sample_efficiency.png")
     parser.add_argument("--table", type=Path, default=ROOT / "docs" / "sample_efficiency.md")
     parser.add_argument(
@@ -122,26 +337,52 @@ def main(argv=None) -> int:
         default=[],
         help="env steps of the table's columns, e.g. 2000,5000,15000, or ENV=... for one env (repeatable)",
     )
-    parser.add_argument("overrides", nargs="*", help="extra train.py overrides for every command")
+    parser.add_argument("overrides", nargs="*", help="extra train.py overrides for every run")
     args = parser.parse_args(argv)
     if not re.fullmatch(r"\d+(,\d+)*", args.seeds):
         parser.error(f"--seeds {args.seeds!r}: expected comma-separated integers, e.g. 0,1,2")
     if args.jobs < 1:
         parser.error("--jobs must be >= 1")
-    out = args.out.resolve()
+    if args.until is not None and args.until < 1:
+        parser.error("--until must be >= 1")
+    if not (args.checkout / "train.py").is_file():
+        parser.error(f"--checkout {str(args.checkout)!r}: no train.py there")
+    out, checkout = args.out.resolve(), args.checkout.resolve()
+    if args.export is not None:
+        copied = export_results(out, args.export.resolve())
+        print(f"sample_efficiency: {copied} files of the runs under {out} copied to {args.export}", file=sys.stderr)
+        return 0
 
-    failed = []
+    status = 0
     if not args.plot_only:
-        for cmd in commands(args.grid, args.seeds, out, args.jobs, args.overrides):
-            if args.dry_run:
-                print(shlex.join(cmd))
-                continue
-            print(f"sample_efficiency: running {shlex.join(cmd[1:])}", file=sys.stderr, flush=True)
-            if subprocess.run(cmd, cwd=ROOT).returncode != 0:
-                failed.append(shlex.join(cmd[1:]))
-                print(f"sample_efficiency: failed: {failed[-1]}", file=sys.stderr)
+        threads = max(1, (os.cpu_count() or 1) // args.jobs) if args.jobs > 1 else None  # no oversubscription
+        seeds = [int(seed) for seed in args.seeds.split(",")]
+        jobs = [
+            plan(cell, seed, out, args.overrides, args.until, threads, checkout)
+            for grid in args.grid
+            for cell in GRIDS[grid]
+            for seed in seeds
+        ]
+        for job in jobs:
+            if job.action == "skip":
+                print(f"sample_efficiency: skip {job.run_dir}: {job.note}", file=sys.stderr)
+            elif args.dry_run:
+                print(shlex.join(job.command))
+                if job.note == NO_CHECKPOINT:
+                    print(f"sample_efficiency: {job.run_dir} {job.note}", file=sys.stderr)
         if args.dry_run:
             return 0
+        queue = Queue(args.jobs, checkout, log_to_files=args.jobs > 1)
+        status = queue.run([job for job in jobs if job.action != "skip"])
+        if queue.failed:
+            print(
+                f"sample_efficiency: {len(queue.failed)} run(s) failed:\n  " + "\n  ".join(queue.failed),
+                file=sys.stderr,
+            )
+            return 1
+        if status == EXIT_STOPPED:
+            print("sample_efficiency: stopped; the same command continues the runs", file=sys.stderr)
+            return status
 
     plot_args = [str(out), "--out", str(args.png), "--table", str(args.table)]
     plot_args += [a for steps in args.steps for a in ("--steps", steps)]
@@ -153,9 +394,6 @@ def main(argv=None) -> int:
     if status == 0 and "## BipedalWalker-v3" in args.table.read_text():
         with open(args.table, "a") as f:
             f.write(PUBLISHED)
-    if failed:
-        print(f"sample_efficiency: {len(failed)} sweep(s) failed:\n  " + "\n  ".join(failed), file=sys.stderr)
-        return 1
     return status
 
 

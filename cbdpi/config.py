@@ -19,6 +19,8 @@ from hydra.core.config_store import ConfigStore
 from hydra.experimental.callback import Callback
 from omegaconf import MISSING, DictConfig
 
+from cbdpi.checkpoint import LOCK_FILE
+
 
 @dataclass
 class EnvConfig:
@@ -200,7 +202,7 @@ class NoteNewDirectories(Callback):
 def discard_new_directories(run_dir: str, log_name: str) -> None:
     """Remove what Hydra created for a run rejected at start: the run directory if this process
     created it and it holds nothing but Hydra's bookkeeping (the output subdir with
-    ``HYDRA_FILES``, the job's log ``log_name``); else only the output subdirs this process
+    ``HYDRA_FILES``, the job's log ``log_name``, the run's lock file); else only the output subdirs this process
     created (a resumed run's ``.hydra/resume-<date>``). A directory that existed before, or that
     holds anything else, is left as it is."""
     run_dir = os.path.abspath(run_dir)
@@ -208,7 +210,8 @@ def discard_new_directories(run_dir: str, log_name: str) -> None:
     if not all(_holds_only(path, HYDRA_FILES) for path in subdirs):
         return
     if run_dir in _created:
-        if _holds_only(run_dir, {log_name} | {os.path.relpath(p, run_dir).split(os.sep)[0] for p in subdirs}):
+        created = {log_name, LOCK_FILE} | {os.path.relpath(p, run_dir).split(os.sep)[0] for p in subdirs}
+        if _holds_only(run_dir, created):
             _close_file_logs(run_dir)
             shutil.rmtree(run_dir)
             _remove_empty_parents(run_dir, _created[run_dir])

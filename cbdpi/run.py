@@ -38,6 +38,7 @@ from cbdpi.checkpoint import (
     load_checkpoint,
     rewind_csv_logs,
     rng_state,
+    run_lock,
     save_checkpoint,
     set_rng_state,
 )
@@ -86,7 +87,8 @@ class StopRequest:
 
 def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
     """Build the run, train it to ``collector.total_frames`` (or a stop signal); its summary."""
-    return Run(cfg, run_dir, resume).run()
+    with run_lock(run_dir, f"resume={run_dir!r}" if resume else f"hydra.run.dir={run_dir!r}"):
+        return Run(cfg, run_dir, resume).run()
 
 
 class Run:

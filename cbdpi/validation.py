@@ -290,13 +290,13 @@ def check_command_line(argv: list[str], config_dir: str, config_name: str = "con
         return
     with initialize_config_dir(config_dir=config_dir, version_base="1.3", job_name="train"):
         for job in jobs:
-            _check_job(compose, parser, config_name, job)
+            _check_job(compose, parser, config_name, job, single_run=not args.multirun)
 
 
-def _check_job(compose, parser, config_name: str, overrides: list[str]) -> None:
+def _check_job(compose, parser, config_name: str, overrides: list[str], single_run: bool = True) -> None:
     from hydra.errors import HydraException
 
-    from cbdpi.checkpoint import check_resumable
+    from cbdpi.checkpoint import check_fresh_run_dir, check_resumable
 
     given = {o.key_or_group: o.value() for o in parser.parse_overrides(overrides)}
     for setting, value in given.items():
@@ -313,4 +313,6 @@ def _check_job(compose, parser, config_name: str, overrides: list[str]) -> None:
         run_dir = os.path.abspath(cfg.resume)
         cfg = resume_config(cfg, run_dir, overrides)
         check_resumable(run_dir, cfg.collector.total_frames)
+    elif single_run and given.get("hydra.run.dir") is not None:
+        check_fresh_run_dir(os.path.abspath(str(given["hydra.run.dir"])))
     validate_config(cfg)

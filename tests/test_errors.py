@@ -8,7 +8,7 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.envs import GymEnv, Transform, TransformedEnv
 
-from cbdpi.checkpoint import CHECKPOINT_DIR, LATEST, latest_checkpoint
+from cbdpi.checkpoint import CHECKPOINT_DIR, LATEST, latest_checkpoint, run_lock
 from cbdpi.errors import ConfigError, NonFiniteLossError
 from cbdpi.guard import NonFiniteGuard
 from cbdpi.validation import check_command_line, resume_config, validate_config
@@ -160,6 +160,31 @@ def test_a_rejected_resume_leaves_the_run_as_it_was(tmp_path):
     result = run_train([f"resume={run_dir}", "collector.total_frames=100"], tmp_path, timeout=180)
     assert result.returncode == 2 and "is unreadable" in result.stderr.strip().splitlines()[-1]
     assert sorted(os.walk(run_dir)) == before  # no .hydra/resume-<date>/ left behind
+
+
+@pytest.mark.slow
+def test_a_run_is_neither_started_over_in_its_directory_nor_trained_by_two_processes(tmp_path):
+    run_dir = _finished_run(tmp_path)  # a checkpoint at 60 frames
+    before = sorted(os.walk(run_dir))
+    result = run_train([*TINY, f"hydra.run.dir={run_dir}"], tmp_path, timeout=180)
+    assert result.returncode == 2 and result.stderr.strip().splitlines()[-1] == (
+        f"cbdpi: error: hydra.run.dir={str(run_dir)!r}: a run with a checkpoint at 60 frames is there; "
+        f"continue it with resume={run_dir}, or give the new run another directory"
+    )
+    assert sorted(os.walk(run_dir)) == before
+    overrides = ["resume=x", "collector.total_frames=80"]
+    longer = resume_config(compose_config([*TINY, *overrides]), str(run_dir), overrides)
+    with run_lock(str(run_dir), "resume=x"):  # as a process training the run holds it
+        result = run_train([f"resume={run_dir}", "collector.total_frames=80"], tmp_path, timeout=180)
+        assert result.returncode == 2 and result.stderr.strip().splitlines()[-1] == (
+            f"cbdpi: error: resume={str(run_dir)!r}: process {os.getpid()} is training the run in {run_dir} now; "
+            "stop it first"
+        )
+        with pytest.raises(ConfigError, match=f"^resume='r': process {os.getpid()} is training the run in "):
+            with run_lock(str(run_dir), "resume='r'"):  # a second holder, even in one process
+                pass
+    assert sorted(os.walk(run_dir)) == before
+    assert train(longer, str(run_dir), resume=True)["frames"] == 80  # the lock went with its holder
 
 
 @pytest.mark.slow

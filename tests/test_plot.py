@@ -133,30 +133,6 @@ def _benchmark(*args):
     return subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=120)
 
 
-def test_benchmark_dry_run_prints_the_pendulum_commands(tmp_path):
-    result = _benchmark("--dry-run", "--grid", "pendulum", "--out", str(tmp_path / "runs"), "eval.episodes=3")
-    assert result.returncode == 0, result.stderr
-    lines = result.stdout.strip().splitlines()
-    assert len(lines) == 2
-    for line, algo in zip(lines, ("cbdpi", "sac")):
-        sweep_dir = tmp_path / "runs" / "Pendulum-v1" / algo
-        expected = f"train.py -m env=Pendulum-v1 algo={algo} seed=0,1,2 hydra.sweep.dir={sweep_dir} eval.episodes=3"
-        assert line.endswith(expected), line
-        assert "joblib" not in line
-    assert not (tmp_path / "runs").exists()
-
-
-def test_benchmark_dry_run_ablations_with_jobs(tmp_path):
-    result = _benchmark("--dry-run", "--grid", "ablations", "--jobs", "3", "--seeds", "0,1", "--out", str(tmp_path))
-    assert result.returncode == 0, result.stderr
-    lines = result.stdout.strip().splitlines()
-    switches = ("network.dueling=false", "loss.stabilize=false", "actor.kind=vae")
-    assert len(lines) == 3
-    for line, switch in zip(lines, switches):
-        assert f" {switch} " in line and " seed=0,1 " in line
-        assert "hydra/launcher=joblib hydra.launcher.n_jobs=3" in line
-
-
 def test_benchmark_plot_only(runs_dir, tmp_path):
     png, md = tmp_path / "se.png", tmp_path / "se.md"
     result = _benchmark("--plot-only", "--out", str(runs_dir), "--png", str(png), "--table", str(md))

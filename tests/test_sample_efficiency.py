@@ -1,0 +1,138 @@
+"""benchmarks/sample_efficiency.py: one train.py run per (cell, seed), continued where it stopped."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from cbdpi.checkpoint import checkpoint_frames, run_lock, save_checkpoint
+from conftest import ROOT, TINY, load_benchmark, train_env
+
+sample_efficiency = load_benchmark("sample_efficiency")
+SCRIPT = ROOT / "benchmarks" / "sample_efficiency.py"
+
+
+def _script(*args, timeout=120) -> subprocess.CompletedProcess:
+    command = [sys.executable, str(SCRIPT), *args]
+    return subprocess.run(command, capture_output=True, text=True, timeout=timeout, env=train_env())
+
+
+def test_dry_run_prints_one_command_per_cell_and_seed(tmp_path):
+    result = _script("--dry-run", "--grid", "pendulum", "--out", str(tmp_path / "runs"), "eval.episodes=3")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.strip().splitlines()
+    assert len(lines) == 6
+    for line, (algo, seed) in zip(lines, [(algo, seed) for algo in ("cbdpi", "sac") for seed in (0, 1, 2)]):
+        run_dir = tmp_path / "runs" / "Pendulum-v1" / algo / str(seed)
+        expected = f"train.py env=Pendulum-v1 algo={algo} seed={seed} hydra.run.dir={run_dir} eval.episodes=3"
+        assert line.endswith(expected), line
+    assert not (tmp_path / "runs").exists()
+
+
+def test_jobs_share_the_cores_and_a_schedule_stays_out_of_the_run_directory_name(tmp_path):
+    threads = max(1, (os.cpu_count() or 1) // 3)
+    result = _script("--dry-run", "--grid", "ablations,bipedal", "--jobs", "3", "--seeds", "0", "--out", str(tmp_path))
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.strip().splitlines()
+    assert len(lines) == 5
+    for line, switch in zip(lines, ("network.dueling=false", "loss.stabilize=false", "actor.kind=vae")):
+        assert f" {switch} " in line and " seed=0 " in line and line.endswith(f" threads={threads}")
+    run_dir = tmp_path / "BipedalWalker-v3" / "cbdpi_critics_16" / "0"
+    schedule = "collector.total_frames=50000 eval.interval=5000 checkpoint.interval=2500"
+    assert f" hydra.run.dir={run_dir} critics=16 {schedule} threads={threads}" in lines[3]
+
+
+def test_each_run_is_started_resumed_or_skipped_by_what_its_directory_holds(tmp_path):
+    cell = sample_efficiency.Cell("Pendulum-v1", "cbdpi", ("critics=2",), ("collector.total_frames=600",))
+    run_dir = tmp_path / "Pendulum-v1" / "cbdpi_critics_2" / "0"
+    job = sample_efficiency.plan(cell, 0, tmp_path)
+    assert job.action == "start" and job.run_dir == run_dir and job.note == ""
+    assert job.command[1:] == [
+        str(ROOT / "train.py"),
+        *("env=Pendulum-v1", "algo=cbdpi", "seed=0", f"hydra.run.dir={run_dir}", "critics=2"),
+        "collector.total_frames=600",
+    ]
+    run_dir.mkdir(parents=True)
+    (run_dir / "train.log").write_text("killed before its first checkpoint")
+    assert sample_efficiency.plan(cell, 0, tmp_path).note == sample_efficiency.NO_CHECKPOINT
+
+    save_checkpoint(str(run_dir), {"frames": 150})
+    job = sample_efficiency.plan(cell, 0, tmp_path, extra=["eval.episodes=3", "loss.rho=2"], threads=1)
+    # what the run is (critics=2, loss.rho=2) is the saved run's: only its schedule goes to the resume
+    assert job.action == "resume" and job.note == "from 150 frames"
+    assert job.command[2:] == [f"resume={run_dir}", "collector.total_frames=600", "eval.episodes=3", "threads=1"]
+    assert sample_efficiency.plan(cell, 0, tmp_path, until=100).action == "skip"
+    assert sample_efficiency.plan(cell, 0, tmp_path, until=300).command[-1] == "collector.total_frames=300"
+
+    save_checkpoint(str(run_dir), {"frames": 600})
+    assert sample_efficiency.plan(cell, 0, tmp_path).action == "skip"
+    assert sample_efficiency.plan(cell, 0, tmp_path, extra=["collector.total_frames=900"]).action == "resume"
+    # no frame count given (the env file's): the run's summary says whether it finished
+    untimed = sample_efficiency.Cell("Pendulum-v1", "cbdpi", ("critics=2",))
+    assert sample_efficiency.plan(untimed, 0, tmp_path).action == "resume"
+    (run_dir / "summary.json").write_text(json.dumps({"frames": 600, "interrupted": True}))
+    assert sample_efficiency.plan(untimed, 0, tmp_path).action == "resume"
+    (run_dir / "summary.json").write_text(json.dumps({"frames": 600, "interrupted": False}))
+    assert sample_efficiency.plan(untimed, 0, tmp_path).action == "skip"
+
+    with run_lock(str(run_dir), "resume=x"):  # a train.py process is training it
+        job = sample_efficiency.plan(cell, 0, tmp_path, extra=["collector.total_frames=900"])
+    assert job.action == "skip" and job.note == f"in flight (process {os.getpid()}): left alone"
+
+
+@pytest.mark.slow
+def test_a_stopped_grid_loses_nothing_and_the_same_command_finishes_it(tmp_path):
+    out, png, table = tmp_path / "runs", tmp_path / "curves.png", tmp_path / "table.md"
+    overrides = [*TINY, "collector.total_frames=1000", "checkpoint.interval=40", "eval.interval=250", "threads=1"]
+    command = [sys.executable, str(SCRIPT), "--grid", "pendulum-alpha", "--seeds", "0", "--out", str(out)]
+    command += ["--png", str(png), "--table", str(table), *overrides]
+    run_dir = out / "Pendulum-v1" / "cbdpi_loss.alpha_1.0" / "0"
+    grid = subprocess.Popen(command, env=train_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 240
+    while checkpoint_frames(str(run_dir)) is None:
+        assert grid.poll() is None and time.monotonic() < deadline, grid.communicate()[1][-3000:]
+        time.sleep(0.1)
+    grid.send_signal(signal.SIGINT)  # Ctrl-C: reaches the grid, which stops its run once
+    _, err = grid.communicate(timeout=240)
+    assert grid.returncode == 75, err[-3000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["interrupted"] and 40 <= checkpoint_frames(str(run_dir)) == summary["frames"] < 1000
+    assert f"sample_efficiency: stopped {run_dir} with a checkpoint" in err and not png.exists()
+
+    result = subprocess.run(command, env=train_env(), capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert f"sample_efficiency: resume {run_dir} from {summary['frames']} frames" in result.stderr
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["frames"] == 1000 and not summary["interrupted"] and png.exists()
+    result = _script(*command[2:])
+    assert result.returncode == 0 and f"skip {run_dir}: done (1000 frames)" in result.stderr
+
+
+def test_export_copies_the_small_results_and_nothing_else(tmp_path):
+    run_dir = tmp_path / "runs" / "Pendulum-v1" / "cbdpi" / "0"
+    save_checkpoint(str(run_dir), {"frames": 150})
+    with run_lock(str(run_dir), "resume=x"):
+        pass
+    kept = [
+        "config.yaml",
+        "summary.json",
+        "train.log",
+        ".hydra/overrides.yaml",
+        "cbdpi_Pendulum-v1/scalars/eval/return.csv",
+    ]
+    for name in kept:
+        (run_dir / name).parent.mkdir(parents=True, exist_ok=True)
+        (run_dir / name).write_text(name)
+    (run_dir / "wandb" / "offline-run").mkdir(parents=True)
+    (run_dir / "wandb" / "offline-run" / "config.yaml").write_text("wandb's")
+    (run_dir.parent / "1.no-checkpoint-20261216-120000").mkdir()
+    (run_dir.parent / "1.no-checkpoint-20261216-120000" / "train.log").write_text("set aside")
+    result = _script("--out", str(tmp_path / "runs"), "--export", str(tmp_path / "small"))
+    assert result.returncode == 0, result.stderr
+    copied = sorted(str(p.relative_to(tmp_path / "small")) for p in (tmp_path / "small").rglob("*") if p.is_file())
+    assert copied == sorted(f"Pendulum-v1/cbdpi/0/{name}" for name in kept)
+    assert (tmp_path / "small" / "Pendulum-v1" / "cbdpi" / "0" / "summary.json").read_text() == "summary.json"
