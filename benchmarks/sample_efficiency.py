@@ -19,7 +19,6 @@ take hours on a CPU.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import re
 import shlex
@@ -136,110 +135,138 @@ class Job:
     note: str = ""
 
 
-def plan(
-    cell: Cell,
-    seed: int,
-    out: Path,
-    extra=(),
-    until: int | None = None,
-    threads: int | None = None,
-    checkout: Path = ROOT,
-) -> Job:
-    """The next step of one run, from what its directory holds."""
-    run_dir = out / cell.env / cell.name / str(seed)
-    schedule = [*cell.schedule, *extra]
-    target = setting(schedule, "collector.total_frames")
-    frames = int(target.replace("_", "")) if target is not None else None
-    if until is not None:
-        frames = until if frames is None else min(frames, until)
+@dataclass
+class Planner:
+    """What each run of a grid does next, from what its directory holds now: skip it (finished,
+    or trained by another process), resume it from its checkpoint, or start it."""
+
+    out: Path
+    extra: tuple[str, ...] = ()  # overrides for every run
+    until: int | None = None  # frames to stop at this time, at most
+    threads: int | None = None
+    checkout: Path = ROOT
+
+    def __call__(self, cell: Cell, seed: int) -> Job:
+        run_dir = self.out / cell.env / cell.name / str(seed)
+        schedule = [*cell.schedule, *self.extra]
+        frames = total_frames(cell, self.extra, self.checkout / "conf")
+        if self.until is not None:
+            frames = min(frames, self.until)
+        # always explicit: a run stopped at an earlier --until resumes to its own length
+        schedule = [o for o in schedule if o.split("=", 1)[0] != "collector.total_frames"]
         schedule.append(f"collector.total_frames={frames}")
-    if threads is not None and setting(schedule, "threads") is None:
-        schedule.append(f"threads={threads}")
-    python = checkout / ".venv" / "bin" / "python"
-    base = [str(python) if python.exists() and checkout != ROOT else sys.executable, str(checkout / "train.py")]
-    pid = running_pid(str(run_dir))
-    if pid is not None:
-        return Job(cell, seed, run_dir, "skip", [], f"in flight (process {pid or '?'}): left alone")
-    saved = checkpoint_frames(str(run_dir))
-    summary = _summary(run_dir)
-    finished = summary is not None and not summary.get("interrupted", True)
-    if saved is not None and ((frames is not None and saved >= frames) or (frames is None and finished)):
-        return Job(cell, seed, run_dir, "skip", [], f"done ({saved} frames)")
-    if saved is not None:
-        # the rest (the cell's overrides, extra ones such as critics=2) is the saved run's own
-        resumable = [o for o in schedule if o.split("=", 1)[0] in RESUME_OVERRIDES]
-        return Job(cell, seed, run_dir, "resume", [*base, f"resume={run_dir}", *resumable], f"from {saved} frames")
-    command = [
-        *base,
-        f"env={cell.env}",
-        f"algo={cell.algo}",
-        f"seed={seed}",
-        f"hydra.run.dir={run_dir}",
-        *cell.overrides,
-        *schedule,
-    ]
-    note = NO_CHECKPOINT if _has_files(run_dir) else ""
-    return Job(cell, seed, run_dir, "start", command, note)
+        if self.threads is not None and setting(schedule, "threads") is None:
+            schedule.append(f"threads={self.threads}")
+        python = self.checkout / ".venv" / "bin" / "python"
+        use_venv = python.exists() and self.checkout != ROOT
+        base = [str(python) if use_venv else sys.executable, str(self.checkout / "train.py")]
+        pid = running_pid(str(run_dir))
+        if pid is None:
+            pid = _process_naming(run_dir)
+        if pid is not None:
+            return Job(cell, seed, run_dir, "skip", [], f"in flight (process {pid or '?'}): left alone")
+        saved = checkpoint_frames(str(run_dir))
+        if saved is not None and saved >= frames:
+            return Job(cell, seed, run_dir, "skip", [], f"done ({saved} frames)")
+        if saved is not None:
+            # the rest (the cell's overrides, extra ones such as critics=2) is the saved run's own
+            resumable = [o for o in schedule if o.split("=", 1)[0] in RESUME_OVERRIDES]
+            command = [*base, f"resume={run_dir}", *resumable]
+            return Job(cell, seed, run_dir, "resume", command, f"from {saved} frames")
+        command = [*base, f"env={cell.env}", f"algo={cell.algo}", f"seed={seed}", f"hydra.run.dir={run_dir}"]
+        note = NO_CHECKPOINT if _has_files(run_dir) else ""
+        return Job(cell, seed, run_dir, "start", [*command, *cell.overrides, *schedule], note)
 
 
-def _summary(run_dir: Path) -> dict | None:
-    try:
-        return json.loads((run_dir / "summary.json").read_text())
-    except (OSError, ValueError):
-        return None
+def total_frames(cell: Cell, extra, conf_dir: Path) -> int:
+    """``collector.total_frames`` of a cell's runs, as train.py composes it (env files set their own)."""
+    from hydra import compose, initialize_config_dir
+
+    import cbdpi.config  # noqa: F401 (registers the schema the configuration's defaults name)
+
+    overrides = [f"env={cell.env}", f"algo={cell.algo}", *cell.overrides, *cell.schedule, *extra]
+    with initialize_config_dir(config_dir=str(conf_dir.resolve()), version_base="1.3"):
+        return int(compose("config", overrides=overrides).collector.total_frames)
+
+
+def _process_naming(run_dir: Path) -> int | None:
+    """A process whose command line names ``run_dir`` (``hydra.run.dir=`` or ``resume=``): a
+    train.py of a checkout that does not lock its runs. Linux only (/proc); None elsewhere."""
+    names = {f"hydra.run.dir={run_dir}".encode(), f"resume={run_dir}".encode()}
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            arguments = set(cmdline.read_bytes().split(b"\0"))
+        except OSError:  # gone meanwhile
+            continue
+        if arguments & names and int(cmdline.parent.name) != os.getpid():
+            return int(cmdline.parent.name)
+    return None
 
 
 def _has_files(run_dir: Path) -> bool:
     return run_dir.is_dir() and any(run_dir.iterdir())
 
 
-def set_aside(run_dir: Path) -> Path:
-    """Move a run directory without a checkpoint out of the way (its logs would be appended to)."""
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    target = run_dir.with_name(f"{run_dir.name}.no-checkpoint-{stamp}")
+def set_aside(run_dir: Path, out: Path) -> Path:
+    """Move a run directory without a checkpoint out of ``out`` (its logs would be appended to,
+    and the plots would count it as a run): to ``<out>.set-aside/<env>/<cell>/<seed>-<time>``."""
+    relative = run_dir.relative_to(out)
+    target = (
+        out.with_name(f"{out.name}.set-aside") / relative.parent / f"{run_dir.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    )
+    target.parent.mkdir(parents=True, exist_ok=True)
     run_dir.rename(target)
     return target
 
 
 class Queue:
-    """Runs jobs ``jobs`` at a time; a stop signal reaches each run once, as SIGTERM, which
-    train.py answers with a checkpoint."""
+    """Runs a grid's runs ``jobs`` at a time, each planned again just before it starts (another
+    process may have started or finished it meanwhile). A stop signal reaches each run once, as
+    SIGTERM, which train.py answers with a checkpoint."""
 
-    def __init__(self, jobs: int, checkout: Path, log_to_files: bool):
-        self.jobs, self.checkout, self.log_to_files = jobs, checkout, log_to_files
+    def __init__(self, planner: Planner, jobs: int, log_to_files: bool):
+        self.planner, self.jobs, self.log_to_files = planner, jobs, log_to_files
         self.running: dict[subprocess.Popen, Job] = {}
+        self.signalled: set[subprocess.Popen] = set()
         self.failed: list[str] = []
         self.stopping = False
 
     def stop(self, signum, frame) -> None:
         if not self.stopping:
-            print(
-                f"sample_efficiency: {signal.Signals(signum).name}: stopping the runs with a checkpoint each",
-                file=sys.stderr,
-                flush=True,
-            )
+            name = signal.Signals(signum).name
+            print(f"sample_efficiency: {name}: stopping the runs with a checkpoint each", file=sys.stderr, flush=True)
         self.stopping = True
-        for process in self.running:
-            if process.poll() is None:
-                process.send_signal(signal.SIGTERM)
+        for process in list(self.running):
+            self._terminate(process)
 
-    def start(self, job: Job) -> None:
+    def _terminate(self, process: subprocess.Popen) -> None:
+        # once: a second signal would stop train.py at once, without a new checkpoint
+        if process not in self.signalled and process.poll() is None:
+            self.signalled.add(process)
+            process.send_signal(signal.SIGTERM)
+
+    def start(self, cell: Cell, seed: int) -> None:
+        job = self.planner(cell, seed)
+        if job.action == "skip":
+            print(f"sample_efficiency: skip {job.run_dir}: {job.note}", file=sys.stderr, flush=True)
+            return
         if job.note == NO_CHECKPOINT:
-            print(
-                f"sample_efficiency: {job.run_dir} had no checkpoint: moved to {set_aside(job.run_dir)}",
-                file=sys.stderr,
-            )
+            moved = set_aside(job.run_dir, self.planner.out)
+            print(f"sample_efficiency: {job.run_dir} had no checkpoint: moved to {moved}", file=sys.stderr)
         output = None
         if self.log_to_files:
             job.run_dir.parent.mkdir(parents=True, exist_ok=True)
             output = open(job.run_dir.parent / f"{job.seed}.out", "a")
         print(f"sample_efficiency: {job.action} {job.run_dir} {job.note}".rstrip(), file=sys.stderr, flush=True)
-        # a session of its own: a Ctrl-C in the terminal reaches the queue only, which passes it on
-        # once (a second signal would stop train.py without a checkpoint)
-        process = subprocess.Popen(job.command, cwd=self.checkout, stdout=output, stderr=output, start_new_session=True)
+        # its own process group: a Ctrl-C in the terminal reaches the grid only, which passes it on once
+        process = subprocess.Popen(
+            job.command, cwd=self.planner.checkout, stdout=output, stderr=output, start_new_session=True
+        )
         if output is not None:
             output.close()
         self.running[process] = job
+        if self.stopping:  # the signal came while it was being started
+            self._terminate(process)
 
     def reap(self) -> None:
         for process, job in list(self.running.items()):
@@ -247,20 +274,24 @@ class Queue:
             if status is None:
                 continue
             del self.running[process]
+            self.signalled.discard(process)
             if status == 0:
                 print(f"sample_efficiency: finished {job.run_dir}", file=sys.stderr, flush=True)
             elif status == EXIT_STOPPED and self.stopping:
                 print(f"sample_efficiency: stopped {job.run_dir} with a checkpoint", file=sys.stderr, flush=True)
+            elif status == -signal.SIGTERM and self.stopping:  # still building: nothing new to save
+                print(f"sample_efficiency: stopped {job.run_dir} before it trained", file=sys.stderr, flush=True)
             else:
                 self.failed.append(f"{job.run_dir} (exit status {status})")
                 print(f"sample_efficiency: failed: {self.failed[-1]}", file=sys.stderr, flush=True)
 
-    def run(self, pending: list[Job]) -> int:
-        handlers = {s: signal.signal(s, self.stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    def run(self, pending: list[tuple[Cell, int]]) -> int:
+        stop_signals = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+        handlers = {s: signal.signal(s, self.stop) for s in stop_signals}
         try:
             while (pending and not self.stopping) or self.running:
                 while pending and not self.stopping and len(self.running) < self.jobs:
-                    self.start(pending.pop(0))
+                    self.start(*pending.pop(0))
                 time.sleep(0.5)
                 self.reap()
         finally:
@@ -356,29 +387,22 @@ def main(argv=None) -> int:
     status = 0
     if not args.plot_only:
         threads = max(1, (os.cpu_count() or 1) // args.jobs) if args.jobs > 1 else None  # no oversubscription
-        seeds = [int(seed) for seed in args.seeds.split(",")]
-        jobs = [
-            plan(cell, seed, out, args.overrides, args.until, threads, checkout)
-            for grid in args.grid
-            for cell in GRIDS[grid]
-            for seed in seeds
-        ]
-        for job in jobs:
-            if job.action == "skip":
-                print(f"sample_efficiency: skip {job.run_dir}: {job.note}", file=sys.stderr)
-            elif args.dry_run:
+        planner = Planner(out, tuple(args.overrides), args.until, threads, checkout)
+        runs = [(cell, int(seed)) for grid in args.grid for cell in GRIDS[grid] for seed in args.seeds.split(",")]
+        if args.dry_run:
+            for job in (planner(cell, seed) for cell, seed in runs):
+                if job.action == "skip":
+                    print(f"sample_efficiency: skip {job.run_dir}: {job.note}", file=sys.stderr)
+                    continue
                 print(shlex.join(job.command))
                 if job.note == NO_CHECKPOINT:
                     print(f"sample_efficiency: {job.run_dir} {job.note}", file=sys.stderr)
-        if args.dry_run:
             return 0
-        queue = Queue(args.jobs, checkout, log_to_files=args.jobs > 1)
-        status = queue.run([job for job in jobs if job.action != "skip"])
+        queue = Queue(planner, args.jobs, log_to_files=args.jobs > 1)
+        status = queue.run(runs)
         if queue.failed:
-            print(
-                f"sample_efficiency: {len(queue.failed)} run(s) failed:\n  " + "\n  ".join(queue.failed),
-                file=sys.stderr,
-            )
+            failed = "\n  ".join(queue.failed)
+            print(f"sample_efficiency: {len(queue.failed)} run(s) failed:\n  {failed}", file=sys.stderr)
             return 1
         if status == EXIT_STOPPED:
             print("sample_efficiency: stopped; the same command continues the runs", file=sys.stderr)

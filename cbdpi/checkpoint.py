@@ -27,6 +27,7 @@ import contextlib
 import os
 import random
 import shutil
+import time
 
 import numpy as np
 import torch
@@ -161,10 +162,14 @@ def run_lock(run_dir: str, setting: str):
     os.makedirs(run_dir, exist_ok=True)
     fd = os.open(os.path.join(run_dir, LOCK_FILE), os.O_RDWR | os.O_CREAT, 0o644)
     try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise in_flight_error(run_dir, setting, _read_pid(fd)) from None
+        for attempt in range(20):  # a check of running_pid holds a shared lock for an instant
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if attempt == 19:
+                    raise in_flight_error(run_dir, setting, _read_pid(fd)) from None
+                time.sleep(0.05)
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()}\n".encode())
         yield

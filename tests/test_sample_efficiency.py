@@ -29,6 +29,7 @@ def test_dry_run_prints_one_command_per_cell_and_seed(tmp_path):
     for line, (algo, seed) in zip(lines, [(algo, seed) for algo in ("cbdpi", "sac") for seed in (0, 1, 2)]):
         run_dir = tmp_path / "runs" / "Pendulum-v1" / algo / str(seed)
         expected = f"train.py env=Pendulum-v1 algo={algo} seed={seed} hydra.run.dir={run_dir} eval.episodes=3"
+        expected += " collector.total_frames=15000"  # the env file's, explicit
         assert line.endswith(expected), line
     assert not (tmp_path / "runs").exists()
 
@@ -42,14 +43,15 @@ def test_jobs_share_the_cores_and_a_schedule_stays_out_of_the_run_directory_name
     for line, switch in zip(lines, ("network.dueling=false", "loss.stabilize=false", "actor.kind=vae")):
         assert f" {switch} " in line and " seed=0 " in line and line.endswith(f" threads={threads}")
     run_dir = tmp_path / "BipedalWalker-v3" / "cbdpi_critics_16" / "0"
-    schedule = "collector.total_frames=50000 eval.interval=5000 checkpoint.interval=2500"
+    schedule = "eval.interval=5000 checkpoint.interval=2500 collector.total_frames=50000"
     assert f" hydra.run.dir={run_dir} critics=16 {schedule} threads={threads}" in lines[3]
 
 
 def test_each_run_is_started_resumed_or_skipped_by_what_its_directory_holds(tmp_path):
     cell = sample_efficiency.Cell("Pendulum-v1", "cbdpi", ("critics=2",), ("collector.total_frames=600",))
+    plan = sample_efficiency.Planner(tmp_path)
     run_dir = tmp_path / "Pendulum-v1" / "cbdpi_critics_2" / "0"
-    job = sample_efficiency.plan(cell, 0, tmp_path)
+    job = plan(cell, 0)
     assert job.action == "start" and job.run_dir == run_dir and job.note == ""
     assert job.command[1:] == [
         str(ROOT / "train.py"),
@@ -58,30 +60,37 @@ def test_each_run_is_started_resumed_or_skipped_by_what_its_directory_holds(tmp_
     ]
     run_dir.mkdir(parents=True)
     (run_dir / "train.log").write_text("killed before its first checkpoint")
-    assert sample_efficiency.plan(cell, 0, tmp_path).note == sample_efficiency.NO_CHECKPOINT
+    assert plan(cell, 0).note == sample_efficiency.NO_CHECKPOINT
 
     save_checkpoint(str(run_dir), {"frames": 150})
-    job = sample_efficiency.plan(cell, 0, tmp_path, extra=["eval.episodes=3", "loss.rho=2"], threads=1)
+    job = sample_efficiency.Planner(tmp_path, ("eval.episodes=3", "loss.rho=2"), threads=1)(cell, 0)
     # what the run is (critics=2, loss.rho=2) is the saved run's: only its schedule goes to the resume
     assert job.action == "resume" and job.note == "from 150 frames"
-    assert job.command[2:] == [f"resume={run_dir}", "collector.total_frames=600", "eval.episodes=3", "threads=1"]
-    assert sample_efficiency.plan(cell, 0, tmp_path, until=100).action == "skip"
-    assert sample_efficiency.plan(cell, 0, tmp_path, until=300).command[-1] == "collector.total_frames=300"
+    assert job.command[2:] == [f"resume={run_dir}", "eval.episodes=3", "collector.total_frames=600", "threads=1"]
+    assert sample_efficiency.Planner(tmp_path, until=100)(cell, 0).action == "skip"
+    assert sample_efficiency.Planner(tmp_path, until=300)(cell, 0).command[-1] == "collector.total_frames=300"
 
     save_checkpoint(str(run_dir), {"frames": 600})
-    assert sample_efficiency.plan(cell, 0, tmp_path).action == "skip"
-    assert sample_efficiency.plan(cell, 0, tmp_path, extra=["collector.total_frames=900"]).action == "resume"
-    # no frame count given (the env file's): the run's summary says whether it finished
+    assert plan(cell, 0).action == "skip" and plan(cell, 0).note == "done (600 frames)"
+    assert sample_efficiency.Planner(tmp_path, ("collector.total_frames=900",))(cell, 0).action == "resume"
+    # no frame count in the cell: the env file's (Pendulum-v1: 15k), also after a run to --until's
     untimed = sample_efficiency.Cell("Pendulum-v1", "cbdpi", ("critics=2",))
-    assert sample_efficiency.plan(untimed, 0, tmp_path).action == "resume"
-    (run_dir / "summary.json").write_text(json.dumps({"frames": 600, "interrupted": True}))
-    assert sample_efficiency.plan(untimed, 0, tmp_path).action == "resume"
-    (run_dir / "summary.json").write_text(json.dumps({"frames": 600, "interrupted": False}))
-    assert sample_efficiency.plan(untimed, 0, tmp_path).action == "skip"
+    assert sample_efficiency.Planner(tmp_path, until=600)(untimed, 0).action == "skip"
+    job = plan(untimed, 0)
+    assert job.action == "resume" and job.command[-1] == "collector.total_frames=15000"
 
     with run_lock(str(run_dir), "resume=x"):  # a train.py process is training it
-        job = sample_efficiency.plan(cell, 0, tmp_path, extra=["collector.total_frames=900"])
+        job = plan(untimed, 0)
     assert job.action == "skip" and job.note == f"in flight (process {os.getpid()}): left alone"
+    older_train_py = [sys.executable, "-c", "import time; time.sleep(60)", f"resume={run_dir}"]  # takes no lock
+    holder = subprocess.Popen(older_train_py)
+    try:
+        job = plan(untimed, 0)
+        assert job.action == "skip" and job.note == f"in flight (process {holder.pid}): left alone"
+    finally:
+        holder.kill()
+        holder.wait()
+    assert plan(untimed, 0).action == "resume"
 
 
 @pytest.mark.slow
@@ -91,12 +100,17 @@ def test_a_stopped_grid_loses_nothing_and_the_same_command_finishes_it(tmp_path)
     command = [sys.executable, str(SCRIPT), "--grid", "pendulum-alpha", "--seeds", "0", "--out", str(out)]
     command += ["--png", str(png), "--table", str(table), *overrides]
     run_dir = out / "Pendulum-v1" / "cbdpi_loss.alpha_1.0" / "0"
-    grid = subprocess.Popen(command, env=train_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # in a process group of its own, as a terminal's foreground job is
+    grid = subprocess.Popen(
+        command, env=train_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
     deadline = time.monotonic() + 240
     while checkpoint_frames(str(run_dir)) is None:
         assert grid.poll() is None and time.monotonic() < deadline, grid.communicate()[1][-3000:]
         time.sleep(0.1)
-    grid.send_signal(signal.SIGINT)  # Ctrl-C: reaches the grid, which stops its run once
+    os.killpg(grid.pid, signal.SIGINT)  # Ctrl-C reaches the whole group; the grid stops its run once
+    time.sleep(0.2)
+    os.killpg(grid.pid, signal.SIGINT)  # twice: still one signal for the run (a second would skip its checkpoint)
     _, err = grid.communicate(timeout=240)
     assert grid.returncode == 75, err[-3000:]
     summary = json.loads((run_dir / "summary.json").read_text())
