@@ -12,6 +12,7 @@ import os
 import random
 import shutil
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -85,6 +86,27 @@ class StopRequest:
             signal.signal(sig, handler)
 
 
+def code_version() -> str | None:
+    """The git commit of the cbdpi code this process runs, with ``+dirty`` where tracked files
+    differ from it; None where cbdpi is not run from a git checkout (e.g. installed from a wheel)."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    if not os.path.exists(os.path.join(root, ".git")):  # a directory or, in a worktree, a file
+        return None
+    try:
+        commit = subprocess.run(["git", "-C", root, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+        status = subprocess.run(
+            ["git", "-C", root, "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+    except (OSError, subprocess.TimeoutExpired):  # no git on this machine
+        return None
+    if commit.returncode != 0:
+        return None
+    return commit.stdout.strip() + ("+dirty" if status.stdout.strip() else "")
+
+
 def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
     """Build the run, train it to ``collector.total_frames`` (or a stop signal); its summary."""
     with run_lock(run_dir, f"resume={run_dir!r}" if resume else f"hydra.run.dir={run_dir!r}"):
@@ -128,8 +150,9 @@ class Run:
         self.seconds_before = self.progress["seconds"]
         self.update_metrics = {}
         self.start_clock()  # again in run(): the clock of this process's training
+        self.code_version = code_version()
         log.info(
-            "%s %s: env %s, algo %s, %s, device %s, precision %s, compile %s, frames %d/%d",
+            "%s %s: env %s, algo %s, %s, device %s, precision %s, compile %s, frames %d/%d, code %s",
             "resuming" if resume else "starting",
             run_dir,
             cfg.env.name,
@@ -140,6 +163,7 @@ class Run:
             "on" if self.compiled else "off",
             self.progress["frames"],
             cfg.collector.total_frames,
+            self.code_version or "(not a git checkout)",
         )
 
     def _restore(self) -> dict:
@@ -315,6 +339,7 @@ class Run:
             # None, not NaN, where nothing was measured: summary.json stays strict JSON
             "last_eval_return": None if math.isnan(last_eval) else last_eval,
             "last_train_return": None if math.isnan(last_return) else last_return,
+            "code_version": self.code_version,  # of the process that wrote this (a resume may run other code)
         }
         with open(os.path.join(self.run_dir, "summary.json"), "w") as f:
             json.dump(summary, f)

@@ -31,6 +31,14 @@ def test_bipedal_walker_csv_run_end_to_end(tmp_path):
     assert latest_checkpoint(str(run_dir)).endswith("000000060")  # the final one; older ones removed
     assert sorted(os.listdir(run_dir / "checkpoints")) == ["000000060", "LATEST"]
     assert "critics: 2" in (run_dir / "config.yaml").read_text()
+    # the code that ran it: this checkout's commit, +dirty where tracked files differ from it
+    if (ROOT / ".git").exists():
+        commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True)
+        dirty = subprocess.run(["git", "-C", str(ROOT), "diff", "--quiet", "HEAD"]).returncode == 1
+        assert summary["code_version"] == commit.stdout.strip() + ("+dirty" if dirty else "")
+        assert f"code {summary['code_version']}" in (run_dir / "train.log").read_text()
+    else:
+        assert summary["code_version"] is None
 
 
 def test_pendulum_wandb_offlinerun_train(tmp_path):
