@@ -35,8 +35,9 @@ sys.path.insert(0, str(ROOT))
 
 from cbdpi import plot  # noqa: E402
 from cbdpi.checkpoint import CHECKPOINT_DIR, LOCK_FILE, checkpoint_frames, running_pid  # noqa: E402
+from cbdpi.errors import first_line  # noqa: E402
 from cbdpi.run import EXIT_STOPPED  # noqa: E402
-from cbdpi.validation import RESUME_OVERRIDES  # noqa: E402
+from cbdpi.validation import RESUME_OVERRIDES, omegaconf_error_message  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -181,12 +182,21 @@ class Planner:
 def total_frames(cell: Cell, extra, conf_dir: Path) -> int:
     """``collector.total_frames`` of a cell's runs, as train.py composes it (env files set their own)."""
     from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
 
     import cbdpi.config  # noqa: F401 (registers the schema the configuration's defaults name)
 
     overrides = [f"env={cell.env}", f"algo={cell.algo}", *cell.overrides, *cell.schedule, *extra]
-    with initialize_config_dir(config_dir=str(conf_dir.resolve()), version_base="1.3"):
-        return int(compose("config", overrides=overrides).collector.total_frames)
+    try:
+        with initialize_config_dir(config_dir=str(conf_dir.resolve()), version_base="1.3"):
+            return int(compose("config", overrides=overrides).collector.total_frames)
+    except (HydraException, OmegaConfBaseException) as err:  # a bad override: one line, as train.py says it
+        cause = err.__cause__ if isinstance(err.__cause__, OmegaConfBaseException) else err
+        given = dict(o.split("=", 1) for o in overrides if "=" in o)
+        omegaconf_error = isinstance(cause, OmegaConfBaseException)
+        reason = omegaconf_error_message(cause, given) if omegaconf_error else first_line(cause)
+        raise ValueError(f"{cell.env} {cell.name}: {reason}") from None
 
 
 def _process_naming(run_dir: Path) -> int | None:
@@ -389,6 +399,12 @@ def main(argv=None) -> int:
         threads = max(1, (os.cpu_count() or 1) // args.jobs) if args.jobs > 1 else None  # no oversubscription
         planner = Planner(out, tuple(args.overrides), args.until, threads, checkout)
         runs = [(cell, int(seed)) for grid in args.grid for cell in GRIDS[grid] for seed in args.seeds.split(",")]
+        try:  # every cell's configuration composes, before anything starts
+            for cell in dict.fromkeys(cell for cell, _ in runs):
+                total_frames(cell, planner.extra, checkout / "conf")
+        except ValueError as err:
+            print(f"sample_efficiency: error: {err}", file=sys.stderr)
+            return 2
         if args.dry_run:
             for job in (planner(cell, seed) for cell, seed in runs):
                 if job.action == "skip":

@@ -34,6 +34,14 @@ def test_dry_run_prints_one_command_per_cell_and_seed(tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
+def test_a_bad_override_is_one_line_before_anything_starts(tmp_path):
+    result = _script("--grid", "pendulum", "--out", str(tmp_path / "runs"), "critics=abc")
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    line = result.stderr.strip().splitlines()[-1]
+    assert line == "sample_efficiency: error: Pendulum-v1 cbdpi: critics='abc': must be an integer", line
+    assert not (tmp_path / "runs").exists()
+
+
 def test_jobs_share_the_cores_and_a_schedule_stays_out_of_the_run_directory_name(tmp_path):
     threads = max(1, (os.cpu_count() or 1) // 3)
     result = _script("--dry-run", "--grid", "ablations,bipedal", "--jobs", "3", "--seeds", "0", "--out", str(tmp_path))
@@ -96,7 +104,7 @@ def test_each_run_is_started_resumed_or_skipped_by_what_its_directory_holds(tmp_
 @pytest.mark.slow
 def test_a_stopped_grid_loses_nothing_and_the_same_command_finishes_it(tmp_path):
     out, png, table = tmp_path / "runs", tmp_path / "curves.png", tmp_path / "table.md"
-    overrides = [*TINY, "collector.total_frames=1000", "checkpoint.interval=40", "eval.interval=250", "threads=1"]
+    overrides = [*TINY, "collector.total_frames=500", "checkpoint.interval=40", "eval.interval=250", "threads=1"]
     command = [sys.executable, str(SCRIPT), "--grid", "pendulum-alpha", "--seeds", "0", "--out", str(out)]
     command += ["--png", str(png), "--table", str(table), *overrides]
     run_dir = out / "Pendulum-v1" / "cbdpi_loss.alpha_1.0" / "0"
@@ -114,16 +122,16 @@ def test_a_stopped_grid_loses_nothing_and_the_same_command_finishes_it(tmp_path)
     _, err = grid.communicate(timeout=240)
     assert grid.returncode == 75, err[-3000:]
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["interrupted"] and 40 <= checkpoint_frames(str(run_dir)) == summary["frames"] < 1000
+    assert summary["interrupted"] and 40 <= checkpoint_frames(str(run_dir)) == summary["frames"] < 500
     assert f"sample_efficiency: stopped {run_dir} with a checkpoint" in err and not png.exists()
 
     result = subprocess.run(command, env=train_env(), capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     assert f"sample_efficiency: resume {run_dir} from {summary['frames']} frames" in result.stderr
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["frames"] == 1000 and not summary["interrupted"] and png.exists()
+    assert summary["frames"] == 500 and not summary["interrupted"] and png.exists()
     result = _script(*command[2:])
-    assert result.returncode == 0 and f"skip {run_dir}: done (1000 frames)" in result.stderr
+    assert result.returncode == 0 and f"skip {run_dir}: done (500 frames)" in result.stderr
 
 
 def test_export_copies_the_small_results_and_nothing_else(tmp_path):
