@@ -35,9 +35,9 @@ sys.path.insert(0, str(ROOT))
 
 from cbdpi import plot  # noqa: E402
 from cbdpi.checkpoint import CHECKPOINT_DIR, LOCK_FILE, checkpoint_frames, running_pid  # noqa: E402
-from cbdpi.errors import first_line  # noqa: E402
+from cbdpi.errors import ConfigError, first_line  # noqa: E402
 from cbdpi.run import EXIT_STOPPED  # noqa: E402
-from cbdpi.validation import RESUME_OVERRIDES, omegaconf_error_message  # noqa: E402
+from cbdpi.validation import RESUME_OVERRIDES, omegaconf_error_message, validate_config  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -190,7 +190,11 @@ def total_frames(cell: Cell, extra, conf_dir: Path) -> int:
     overrides = [f"env={cell.env}", f"algo={cell.algo}", *cell.overrides, *cell.schedule, *extra]
     try:
         with initialize_config_dir(config_dir=str(conf_dir.resolve()), version_base="1.3"):
-            return int(compose("config", overrides=overrides).collector.total_frames)
+            cfg = compose("config", overrides=overrides)
+        validate_config(cfg)  # the ranges and choices train.py checks
+        return int(cfg.collector.total_frames)
+    except ConfigError as err:
+        raise ValueError(f"{cell.env} {cell.name}: {err}") from None
     except (HydraException, OmegaConfBaseException) as err:  # a bad override: one line, as train.py says it
         cause = err.__cause__ if isinstance(err.__cause__, OmegaConfBaseException) else err
         given = dict(o.split("=", 1) for o in overrides if "=" in o)
@@ -200,16 +204,20 @@ def total_frames(cell: Cell, extra, conf_dir: Path) -> int:
 
 
 def _process_naming(run_dir: Path) -> int | None:
-    """A process whose command line names ``run_dir`` (``hydra.run.dir=`` or ``resume=``): a
-    train.py of a checkout that does not lock its runs. Linux only (/proc); None elsewhere."""
-    names = {f"hydra.run.dir={run_dir}".encode(), f"resume={run_dir}".encode()}
-    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
-        try:
-            arguments = set(cmdline.read_bytes().split(b"\0"))
-        except OSError:  # gone meanwhile
+    """A process whose command line names ``run_dir`` (``hydra.run.dir=`` or ``resume=``, relative
+    to its working directory, quoted or not): a train.py of a checkout that does not lock its
+    runs. Linux only (/proc); None elsewhere."""
+    target = run_dir.resolve()
+    for process in Path("/proc").glob("[0-9]*"):
+        if int(process.name) == os.getpid():
             continue
-        if arguments & names and int(cmdline.parent.name) != os.getpid():
-            return int(cmdline.parent.name)
+        try:
+            arguments = process.joinpath("cmdline").read_bytes().decode(errors="replace").split("\0")
+            named = [a.split("=", 1)[1].strip("'\"") for a in arguments if a.startswith(("hydra.run.dir=", "resume="))]
+            if named and any((process / "cwd").resolve().joinpath(path).resolve() == target for path in named):
+                return int(process.name)
+        except OSError:  # gone meanwhile, or not ours to read
+            continue
     return None
 
 
@@ -229,6 +237,15 @@ def set_aside(run_dir: Path, out: Path) -> Path:
     return target
 
 
+def say(message: str) -> None:
+    """A progress line on stderr; never fails (after SIGHUP the terminal may be gone, and this
+    also runs in a signal handler)."""
+    try:
+        print(f"sample_efficiency: {message}", file=sys.stderr, flush=True)
+    except (OSError, RuntimeError):
+        pass
+
+
 class Queue:
     """Runs a grid's runs ``jobs`` at a time, each planned again just before it starts (another
     process may have started or finished it meanwhile). A stop signal reaches each run once, as
@@ -242,12 +259,12 @@ class Queue:
         self.stopping = False
 
     def stop(self, signum, frame) -> None:
-        if not self.stopping:
-            name = signal.Signals(signum).name
-            print(f"sample_efficiency: {name}: stopping the runs with a checkpoint each", file=sys.stderr, flush=True)
+        first = not self.stopping
         self.stopping = True
-        for process in list(self.running):
+        for process in list(self.running):  # first: the terminal may be gone (SIGHUP)
             self._terminate(process)
+        if first:
+            say(f"{signal.Signals(signum).name}: stopping the runs with a checkpoint each")
 
     def _terminate(self, process: subprocess.Popen) -> None:
         # once: a second signal would stop train.py at once, without a new checkpoint
@@ -257,17 +274,19 @@ class Queue:
 
     def start(self, cell: Cell, seed: int) -> None:
         job = self.planner(cell, seed)
+        if self.stopping:  # the signal came while it was being planned
+            return
         if job.action == "skip":
-            print(f"sample_efficiency: skip {job.run_dir}: {job.note}", file=sys.stderr, flush=True)
+            say(f"skip {job.run_dir}: {job.note}")
             return
         if job.note == NO_CHECKPOINT:
             moved = set_aside(job.run_dir, self.planner.out)
-            print(f"sample_efficiency: {job.run_dir} had no checkpoint: moved to {moved}", file=sys.stderr)
+            say(f"{job.run_dir} had no checkpoint: moved to {moved}")
         output = None
         if self.log_to_files:
             job.run_dir.parent.mkdir(parents=True, exist_ok=True)
             output = open(job.run_dir.parent / f"{job.seed}.out", "a")
-        print(f"sample_efficiency: {job.action} {job.run_dir} {job.note}".rstrip(), file=sys.stderr, flush=True)
+        say(f"{job.action} {job.run_dir} {job.note}".rstrip())
         # its own process group: a Ctrl-C in the terminal reaches the grid only, which passes it on once
         process = subprocess.Popen(
             job.command, cwd=self.planner.checkout, stdout=output, stderr=output, start_new_session=True
@@ -286,14 +305,14 @@ class Queue:
             del self.running[process]
             self.signalled.discard(process)
             if status == 0:
-                print(f"sample_efficiency: finished {job.run_dir}", file=sys.stderr, flush=True)
+                say(f"finished {job.run_dir}")
             elif status == EXIT_STOPPED and self.stopping:
-                print(f"sample_efficiency: stopped {job.run_dir} with a checkpoint", file=sys.stderr, flush=True)
+                say(f"stopped {job.run_dir} with a checkpoint")
             elif status == -signal.SIGTERM and self.stopping:  # still building: nothing new to save
-                print(f"sample_efficiency: stopped {job.run_dir} before it trained", file=sys.stderr, flush=True)
+                say(f"stopped {job.run_dir} before it trained")
             else:
                 self.failed.append(f"{job.run_dir} (exit status {status})")
-                print(f"sample_efficiency: failed: {self.failed[-1]}", file=sys.stderr, flush=True)
+                say(f"failed: {self.failed[-1]}")
 
     def run(self, pending: list[tuple[Cell, int]]) -> int:
         stop_signals = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -317,14 +336,14 @@ NOT_RESULTS = (CHECKPOINT_DIR, "replay_buffer", "wandb", LOCK_FILE)
 
 def export_results(out: Path, dest: Path) -> int:
     """Copy the small results of every run under ``out`` to ``dest``, laid out the same (so that
-    ``cbdpi.plot`` reads them there): no checkpoint, buffer, lock or wandb files, and nothing of a
-    run set aside for having no checkpoint. Returns the number of files copied."""
+    ``cbdpi.plot`` reads them there): no checkpoint, buffer, lock or wandb files. Returns the
+    number of files copied."""
     copied = 0
     for path in sorted(out.rglob("*")):
         relative = path.relative_to(out)
         if not path.is_file() or path.suffix not in RESULT_SUFFIXES:
             continue
-        if any(part in NOT_RESULTS or ".no-checkpoint-" in part for part in relative.parts):
+        if any(part in NOT_RESULTS for part in relative.parts):
             continue
         target = dest / relative
         target.parent.mkdir(parents=True, exist_ok=True)

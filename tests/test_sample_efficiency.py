@@ -39,6 +39,10 @@ def test_a_bad_override_is_one_line_before_anything_starts(tmp_path):
     assert result.returncode == 2 and "Traceback" not in result.stderr
     line = result.stderr.strip().splitlines()[-1]
     assert line == "sample_efficiency: error: Pendulum-v1 cbdpi: critics='abc': must be an integer", line
+    result = _script("--grid", "pendulum", "--out", str(tmp_path / "runs"), "critics=0")  # a range, as train.py checks
+    assert result.returncode == 2 and result.stderr.strip().splitlines()[-1] == (
+        "sample_efficiency: error: Pendulum-v1 cbdpi: critics=0: needs at least 1 critic"
+    )
     assert not (tmp_path / "runs").exists()
 
 
@@ -98,7 +102,24 @@ def test_each_run_is_started_resumed_or_skipped_by_what_its_directory_holds(tmp_
     finally:
         holder.kill()
         holder.wait()
+    relative = [sys.executable, "-c", "import time; time.sleep(60)", "hydra.run.dir='Pendulum-v1/cbdpi_critics_2/0/'"]
+    holder = subprocess.Popen(relative, cwd=tmp_path)  # relative to its working directory, quoted
+    try:
+        assert plan(untimed, 0).note == f"in flight (process {holder.pid}): left alone"
+    finally:
+        holder.kill()
+        holder.wait()
     assert plan(untimed, 0).action == "resume"
+
+
+def test_a_directory_without_a_checkpoint_is_moved_out_of_the_grid(tmp_path):
+    out = tmp_path / "runs"
+    run_dir = out / "Pendulum-v1" / "cbdpi" / "0"
+    run_dir.mkdir(parents=True)
+    (run_dir / "train.log").write_text("killed before its first checkpoint")
+    moved = sample_efficiency.set_aside(run_dir, out)
+    assert not run_dir.exists() and (moved / "train.log").read_text() == "killed before its first checkpoint"
+    assert moved.parent == tmp_path / "runs.set-aside" / "Pendulum-v1" / "cbdpi" and moved.name.startswith("0-")
 
 
 @pytest.mark.slow
@@ -151,8 +172,6 @@ def test_export_copies_the_small_results_and_nothing_else(tmp_path):
         (run_dir / name).write_text(name)
     (run_dir / "wandb" / "offline-run").mkdir(parents=True)
     (run_dir / "wandb" / "offline-run" / "config.yaml").write_text("wandb's")
-    (run_dir.parent / "1.no-checkpoint-20261216-120000").mkdir()
-    (run_dir.parent / "1.no-checkpoint-20261216-120000" / "train.log").write_text("set aside")
     result = _script("--out", str(tmp_path / "runs"), "--export", str(tmp_path / "small"))
     assert result.returncode == 0, result.stderr
     copied = sorted(str(p.relative_to(tmp_path / "small")) for p in (tmp_path / "small").rglob("*") if p.is_file())
