@@ -19,6 +19,7 @@ take hours on a CPU.
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import re
 import shlex
@@ -179,7 +180,8 @@ class Planner:
         return Job(cell, seed, run_dir, "start", [*command, *cell.overrides, *schedule], note)
 
 
-def total_frames(cell: Cell, extra, conf_dir: Path) -> int:
+@functools.cache  # composing takes ~0.5 s, and a grid plans each run more than once
+def total_frames(cell: Cell, extra: tuple[str, ...], conf_dir: Path) -> int:
     """``collector.total_frames`` of a cell's runs, as train.py composes it (env files set their own)."""
     from hydra import compose, initialize_config_dir
     from hydra.errors import HydraException

@@ -1,0 +1,7 @@
+- env=BipedalWalker-v3
+- critics=16
+- eval.interval=5000
+- checkpoint.interval=2500
+- collector.total_frames=50000
+- threads=1
+- seed=0
