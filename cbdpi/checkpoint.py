@@ -214,8 +214,8 @@ def check_fresh_run_dir(run_dir: str) -> None:
     run's and its checkpoints mixed with them."""
     setting = f"hydra.run.dir={run_dir!r}"
     check_not_in_flight(run_dir, setting)
-    frames = checkpoint_frames(run_dir)
     if latest_checkpoint(run_dir) is not None:
+        frames = checkpoint_frames(run_dir)
         at = f" at {frames} frames" if frames is not None else ""
         raise ConfigError(
             f"{setting}: a run with a checkpoint{at} is there; continue it with resume={run_dir}, "
