@@ -38,7 +38,7 @@ from cbdpi import plot  # noqa: E402
 from cbdpi.checkpoint import CHECKPOINT_DIR, LOCK_FILE, checkpoint_frames, running_pid  # noqa: E402
 from cbdpi.errors import ConfigError, first_line  # noqa: E402
 from cbdpi.run import EXIT_STOPPED  # noqa: E402
-from cbdpi.validation import RESUME_OVERRIDES, omegaconf_error_message, validate_config  # noqa: E402
+from cbdpi.validation import RESUME_OVERRIDES, compose_checked, validate_config  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -182,27 +182,23 @@ class Planner:
 
 @functools.cache  # composing takes ~0.5 s, and a grid plans each run more than once
 def total_frames(cell: Cell, extra: tuple[str, ...], conf_dir: Path) -> int:
-    """``collector.total_frames`` of a cell's runs, as train.py composes it (env files set their own)."""
+    """``collector.total_frames`` of a cell's runs, as train.py composes it (env files set their own),
+    after the checks train.py makes of its command line (``ConfigError``: one line naming the setting)."""
     from hydra import compose, initialize_config_dir
     from hydra.errors import HydraException
-    from omegaconf.errors import OmegaConfBaseException
 
     import cbdpi.config  # noqa: F401 (registers the schema the configuration's defaults name)
 
     overrides = [f"env={cell.env}", f"algo={cell.algo}", *cell.overrides, *cell.schedule, *extra]
     try:
         with initialize_config_dir(config_dir=str(conf_dir.resolve()), version_base="1.3"):
-            cfg = compose("config", overrides=overrides)
-        validate_config(cfg)  # the ranges and choices train.py checks
+            cfg = compose_checked(compose, "config", overrides)
+        validate_config(cfg)
         return int(cfg.collector.total_frames)
     except ConfigError as err:
         raise ValueError(f"{cell.env} {cell.name}: {err}") from None
-    except (HydraException, OmegaConfBaseException) as err:  # a bad override: one line, as train.py says it
-        cause = err.__cause__ if isinstance(err.__cause__, OmegaConfBaseException) else err
-        given = dict(o.split("=", 1) for o in overrides if "=" in o)
-        omegaconf_error = isinstance(cause, OmegaConfBaseException)
-        reason = omegaconf_error_message(cause, given) if omegaconf_error else first_line(cause)
-        raise ValueError(f"{cell.env} {cell.name}: {reason}") from None
+    except HydraException as err:  # not about a value (an unknown env=..., a malformed override): stop too
+        raise ValueError(f"{cell.env} {cell.name}: {first_line(err)}") from None
 
 
 def _process_naming(run_dir: Path) -> int | None:

@@ -290,29 +290,51 @@ def check_command_line(argv: list[str], config_dir: str, config_name: str = "con
         return
     with initialize_config_dir(config_dir=config_dir, version_base="1.3", job_name="train"):
         for job in jobs:
-            _check_job(compose, parser, config_name, job, single_run=not args.multirun)
+            _check_job(compose, config_name, job, single_run=not args.multirun)
 
 
-def _check_job(compose, parser, config_name: str, overrides: list[str], single_run: bool = True) -> None:
+def command_line_values(overrides: list[str]) -> dict:
+    """What each override sets, by setting, as Hydra parses it (``compile=no`` -> ``"no"``)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    return {o.key_or_group: o.value() for o in OverridesParser.create().parse_overrides(overrides)}
+
+
+def compose_checked(compose, config_name: str, overrides: list[str]) -> DictConfig:
+    """The configuration ``overrides`` compose to (``compose``: Hydra's Compose API, called inside
+    its initialise context), typed by the schema on the way: a value of the wrong type, or a bool
+    given as anything but true/false, is a ``ConfigError`` naming the setting. Errors that are not
+    about a value (a malformed override, an unknown config group option) stay ``HydraException``s:
+    the caller decides whether Hydra reports them or it stops."""
     from hydra.errors import HydraException
 
-    from cbdpi.checkpoint import check_fresh_run_dir, check_resumable
-
-    given = {o.key_or_group: o.value() for o in parser.parse_overrides(overrides)}
+    given = command_line_values(overrides)
     for setting, value in given.items():
         # OmegaConf reads "no", "off", "0" or 0 as false: on the command line, only true/false mean a bool
         if _without_none(schema_type(setting)) is bool and not isinstance(value, bool):
             raise ConfigError(f"{setting}={value!r}: must be true or false")
     try:
-        cfg = compose(config_name, overrides=overrides)
-    except HydraException as err:
-        if isinstance(err.__cause__, OmegaConfBaseException):
-            raise ConfigError(omegaconf_error_message(err.__cause__, given)) from None
+        return compose(config_name, overrides=overrides)
+    except (HydraException, OmegaConfBaseException) as err:
+        cause = err if isinstance(err, OmegaConfBaseException) else err.__cause__
+        if isinstance(cause, OmegaConfBaseException):
+            raise ConfigError(omegaconf_error_message(cause, given)) from None
+        raise
+
+
+def _check_job(compose, config_name: str, overrides: list[str], single_run: bool = True) -> None:
+    from hydra.errors import HydraException
+
+    from cbdpi.checkpoint import check_fresh_run_dir, check_resumable
+
+    try:
+        cfg = compose_checked(compose, config_name, overrides)
+    except HydraException:
         return  # not about a value (e.g. an unknown env=...): Hydra reports it when it composes
     if cfg.resume is not None:
         run_dir = os.path.abspath(cfg.resume)
         cfg = resume_config(cfg, run_dir, overrides)
         check_resumable(run_dir, cfg.collector.total_frames)
-    elif single_run and given.get("hydra.run.dir") is not None:
-        check_fresh_run_dir(os.path.abspath(str(given["hydra.run.dir"])))
+    elif single_run and (run_dir := command_line_values(overrides).get("hydra.run.dir")) is not None:
+        check_fresh_run_dir(os.path.abspath(str(run_dir)))
     validate_config(cfg)

@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -43,6 +44,13 @@ def test_a_bad_override_is_one_line_before_anything_starts(tmp_path):
     assert result.returncode == 2 and result.stderr.strip().splitlines()[-1] == (
         "sample_efficiency: error: Pendulum-v1 cbdpi: critics=0: needs at least 1 critic"
     )
+    result = _script("--grid", "pendulum", "--out", str(tmp_path / "runs"), "compile=no")  # true/false only
+    assert result.returncode == 2 and result.stderr.strip().splitlines()[-1] == (
+        "sample_efficiency: error: Pendulum-v1 cbdpi: compile='no': must be true or false"
+    )
+    result = _script("--grid", "pendulum", "--out", str(tmp_path / "runs"), "hydra/launcher=nowhere")
+    assert result.returncode == 2 and "Traceback" not in result.stderr  # not a value: Hydra's own first line
+    assert result.stderr.strip().splitlines()[-1].startswith("sample_efficiency: error: Pendulum-v1 cbdpi: ")
     assert not (tmp_path / "runs").exists()
 
 
@@ -57,6 +65,16 @@ def test_jobs_share_the_cores_and_a_schedule_stays_out_of_the_run_directory_name
     run_dir = tmp_path / "BipedalWalker-v3" / "cbdpi_critics_16" / "0"
     schedule = "eval.interval=5000 checkpoint.interval=2500 collector.total_frames=50000"
     assert f" hydra.run.dir={run_dir} critics=16 {schedule} threads={threads}" in lines[3]
+
+
+def _started(process: subprocess.Popen) -> subprocess.Popen:
+    """``process`` once /proc shows its command line: Popen returns when the exec has begun, and
+    the kernel fills /proc/<pid>/cmdline in a moment later (seen empty on a loaded machine)."""
+    cmdline = Path(f"/proc/{process.pid}/cmdline")
+    deadline = time.monotonic() + 30
+    while b"time.sleep" not in cmdline.read_bytes() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return process
 
 
 def test_each_run_is_started_resumed_or_skipped_by_what_its_directory_holds(tmp_path):
@@ -95,7 +113,7 @@ def test_each_run_is_started_resumed_or_skipped_by_what_its_directory_holds(tmp_
         job = plan(untimed, 0)
     assert job.action == "skip" and job.note == f"in flight (process {os.getpid()}): left alone"
     older_train_py = [sys.executable, "-c", "import time; time.sleep(60)", f"resume={run_dir}"]  # takes no lock
-    holder = subprocess.Popen(older_train_py)
+    holder = _started(subprocess.Popen(older_train_py))
     try:
         job = plan(untimed, 0)
         assert job.action == "skip" and job.note == f"in flight (process {holder.pid}): left alone"
@@ -103,7 +121,7 @@ def test_each_run_is_started_resumed_or_skipped_by_what_its_directory_holds(tmp_
         holder.kill()
         holder.wait()
     relative = [sys.executable, "-c", "import time; time.sleep(60)", "hydra.run.dir='Pendulum-v1/cbdpi_critics_2/0/'"]
-    holder = subprocess.Popen(relative, cwd=tmp_path)  # relative to its working directory, quoted
+    holder = _started(subprocess.Popen(relative, cwd=tmp_path))  # relative to its working directory, quoted
     try:
         assert plan(untimed, 0).note == f"in flight (process {holder.pid}): left alone"
     finally:
