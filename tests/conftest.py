@@ -18,6 +18,14 @@ from cbdpi.algo.loss import CBDPILoss
 from cbdpi.algo.vae import ConditionalVAE
 from cbdpi.builders import tune_cpu
 
+# Under pytest-xdist (`-n 2`), the workers share the cores: each gets its share of threads, and so
+# do the train.py subprocesses it starts (OMP_NUM_THREADS), so that no two OpenMP pools fight over
+# one core (that costs 10x and more). Set before torch's worker threads exist.
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+if _WORKERS > 1:
+    os.environ["OMP_NUM_THREADS"] = str(max(1, (os.cpu_count() or 1) // _WORKERS))
+    torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
+
 tune_cpu()  # as every entry point does, before torch's worker threads exist (see its docstring)
 
 
