@@ -363,6 +363,11 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--grid", type=_grids, default=["pendulum"], help=f"preset(s), comma-separated: {', '.join(GRIDS)}"
     )
+    parser.add_argument(
+        "--cells",
+        default=None,
+        help="only these cells of the grid, comma-separated, by their directory names (e.g. sac); default: all",
+    )
     parser.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (one run each)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "runs", help="where the runs go")
     parser.add_argument("--jobs", type=int, default=1, help="runs at a time (each gets cores/jobs threads)")
@@ -415,7 +420,14 @@ def main(argv=None) -> int:
     if not args.plot_only:
         threads = max(1, (os.cpu_count() or 1) // args.jobs) if args.jobs > 1 else None  # no oversubscription
         planner = Planner(out, tuple(args.overrides), args.until, threads, checkout)
-        runs = [(cell, int(seed)) for grid in args.grid for cell in GRIDS[grid] for seed in args.seeds.split(",")]
+        cells = [cell for grid in args.grid for cell in GRIDS[grid]]
+        if args.cells is not None:
+            chosen = args.cells.split(",")
+            names = list(dict.fromkeys(cell.name for cell in cells))
+            if unknown := [name for name in chosen if name not in names]:
+                parser.error(f"--cells {','.join(unknown)!r}: not a cell of --grid; its cells: {', '.join(names)}")
+            cells = [cell for cell in cells if cell.name in chosen]
+        runs = [(cell, int(seed)) for cell in cells for seed in args.seeds.split(",")]
         try:  # every cell's configuration composes, before anything starts
             for cell in dict.fromkeys(cell for cell, _ in runs):
                 total_frames(cell, planner.extra, checkout / "conf")
