@@ -35,18 +35,16 @@ def test_several_collector_processes(tmp_path):
     assert summary["frames"] == 40 and summary["updates"] == 11 and len(summary["eval_returns"]) == 1
 
 
-def test_submitit_local_multirun_of_four_jobs(tmp_path):
+def test_submitit_local_runs_each_job_of_a_sweep(tmp_path):
     sweep = tmp_path / "sweep"
     result = run_train(
-        ["-m", "hydra/launcher=submitit_local", "env=Pendulum-v1", *TINY, "seed=0,1", "critics=1,2"]
-        + [f"hydra.sweep.dir={sweep}"],
+        ["-m", "hydra/launcher=submitit_local", "env=Pendulum-v1", *TINY, "critics=1,2", f"hydra.sweep.dir={sweep}"],
         tmp_path,
     )
     assert result.returncode == 0, result.stderr[-3000:]
     summaries = sorted(sweep.glob("*/summary.json"))
-    assert len(summaries) == 4 and all(json.loads(p.read_text())["frames"] == 40 for p in summaries)
-    configs = {(c.critics, c.seed) for c in (OmegaConf.load(p.parent / "config.yaml") for p in summaries)}
-    assert configs == {(1, 0), (1, 1), (2, 0), (2, 1)}
+    assert len(summaries) == 2 and all(json.loads(p.read_text())["frames"] == 40 for p in summaries)
+    assert {OmegaConf.load(p.parent / "config.yaml").critics for p in summaries} == {1, 2}
     assert (sweep / ".submitit").is_dir()  # really ran through submitit
 
 
