@@ -112,10 +112,11 @@ def test_the_schema_types_every_setting_and_the_command_line_check_accepts_good_
 
 # Rejected on the command line: one line, exit code 2, and nothing created in the working
 # directory (Hydra would make outputs/<env>/<date>/, or resume=<dir>/.hydra/, before the app runs).
-# One case for each way train.py gets there: check_command_line (whose every check the tests above
-# make in-process), its check of the run to resume, and an error found after Hydra started.
 COMMAND_LINE_ERRORS = [
+    ("seed=-1", "seed=-1: must be in [0, 2**32)"),
     ("loss.num_greedy_samples=1.5", "loss.num_greedy_samples=1.5: must be an integer"),
+    ("env.max_episode_steps=0", "env.max_episode_steps=0: must be null (the env's own limit) or >= 1"),
+    ("compile=no", "compile='no': must be true or false"),
     ("resume=no/such/dir", "resume='no/such/dir': no such directory"),
     # found only once the env is built, after Hydra made the run directory: removed again
     (
