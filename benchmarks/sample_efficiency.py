@@ -366,7 +366,7 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--cells",
         default=None,
-        help="only these cells of the grid, comma-separated, by their directory names (e.g. sac); default: all",
+        help="run only these cells of the grid, comma-separated, by their directory names (e.g. sac); default: all",
     )
     parser.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (one run each)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "runs", help="where the runs go")
@@ -425,7 +425,9 @@ def main(argv=None) -> int:
             chosen = args.cells.split(",")
             names = list(dict.fromkeys(cell.name for cell in cells))
             if unknown := [name for name in chosen if name not in names]:
-                parser.error(f"--cells {','.join(unknown)!r}: not a cell of --grid; its cells: {', '.join(names)}")
+                message = f"--cells {','.join(unknown)!r}: not a cell of --grid; its cells: {', '.join(names)}"
+                print(f"sample_efficiency: error: {message}", file=sys.stderr)
+                return 2
             cells = [cell for cell in cells if cell.name in chosen]
         runs = [(cell, int(seed)) for cell in cells for seed in args.seeds.split(",")]
         try:  # every cell's configuration composes, before anything starts

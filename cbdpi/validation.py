@@ -82,6 +82,8 @@ def omegaconf_error_message(err: OmegaConfBaseException, given: Mapping | None =
     setting = re.sub(r"\[\d+\]$", "", key)
     if given is not None and setting in given:
         key, value = setting, given[setting]
+    elif err.value is None and err.child_node is not None:  # e.g. an interpolation that cannot resolve
+        value = err.child_node._value()
     else:
         value = err.value
     if isinstance(err, ValidationError) and (noun := _noun(schema_type(key))) is not None:
@@ -113,7 +115,16 @@ def _missing_settings(node, path: str = "") -> list[str]:
 
 def validate_config(cfg: Mapping) -> None:
     """Check every setting before anything is built (cheap, no env needed): the types against the
-    schema (OmegaConf), then what types cannot say (ranges, choices, settings that must agree)."""
+    schema (OmegaConf), then what types cannot say (ranges, choices, settings that must agree).
+    A value OmegaConf cannot read (an interpolation of a setting that is not there) is a
+    ``ConfigError`` naming the setting too."""
+    try:
+        _validate(cfg)
+    except OmegaConfBaseException as err:
+        raise ConfigError(omegaconf_error_message(err)) from None
+
+
+def _validate(cfg: Mapping) -> None:
     cfg = typed_config(cfg)
     missing = _missing_settings(OmegaConf.to_container(cfg, resolve=False))
     _require(not missing, missing[0] if missing else "", "must be set", "???")
@@ -306,12 +317,14 @@ def compose_checked(compose, config_name: str, overrides: list[str]) -> DictConf
     given as anything but true/false, is a ``ConfigError`` naming the setting. Errors that are not
     about a value (a malformed override, an unknown config group option) stay ``HydraException``s:
     the caller decides whether Hydra reports them or it stops."""
+    from hydra.core.override_parser.types import Sweep
     from hydra.errors import HydraException
 
     given = command_line_values(overrides)
     for setting, value in given.items():
-        # OmegaConf reads "no", "off", "0" or 0 as false: on the command line, only true/false mean a bool
-        if _without_none(schema_type(setting)) is bool and not isinstance(value, bool):
+        # OmegaConf reads "no", "off", "0" or 0 as false: on the command line, only true/false mean a
+        # bool. (A sweep, where no sweep is run, is Hydra's to refuse: compose says so.)
+        if _without_none(schema_type(setting)) is bool and not isinstance(value, bool | Sweep):
             raise ConfigError(f"{setting}={value!r}: must be true or false")
     try:
         return compose(config_name, overrides=overrides)

@@ -23,8 +23,12 @@ from cbdpi.builders import tune_cpu
 # one core (that costs 10x and more). Set before torch's worker threads exist.
 _WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
 if _WORKERS > 1:
-    os.environ["OMP_NUM_THREADS"] = str(max(1, (os.cpu_count() or 1) // _WORKERS))
-    torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
+    _cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    _share = max(1, _cores // _WORKERS)
+    if "OMP_NUM_THREADS" in os.environ:  # never more than the caller allowed
+        _share = max(1, min(_share, int(os.environ["OMP_NUM_THREADS"])))
+    os.environ["OMP_NUM_THREADS"] = str(_share)
+    torch.set_num_threads(_share)
 
 tune_cpu()  # as every entry point does, before torch's worker threads exist (see its docstring)
 

@@ -11,7 +11,7 @@ from torchrl.envs import GymEnv, Transform, TransformedEnv
 from cbdpi.checkpoint import CHECKPOINT_DIR, LATEST, latest_checkpoint, run_lock
 from cbdpi.errors import ConfigError, NonFiniteLossError
 from cbdpi.guard import NonFiniteGuard
-from cbdpi.validation import check_command_line, resume_config, validate_config
+from cbdpi.validation import check_command_line, compose_checked, resume_config, validate_config
 from conftest import ROOT, compose_config, run_train
 from conftest import TINY as TINY_RUN
 from train import CONFIG_DIR, train
@@ -71,6 +71,7 @@ TYPE_ERRORS = [
     ("network.critic_hidden=[a]", "network.critic_hidden=['a']: must be a list of integers"),
     ("sac.target_entropy=high", "sac.target_entropy='high': must be \"auto\" or a number"),
     ("loss.nosuch=1", "loss.nosuch=1: no such setting"),
+    ("collector.total_frames=${nope}", "collector.total_frames='${nope}': Interpolation key 'nope' not found"),
 ]
 
 
@@ -88,6 +89,20 @@ def test_a_value_of_the_wrong_type_is_a_clear_error(override, message):
     with pytest.raises(ConfigError) as err:
         check_command_line([*TINY, override], CONFIG_DIR)
     assert str(err.value).startswith(message) and "\n" not in str(err.value)
+
+
+def test_compose_checked_leaves_what_is_not_a_value_to_hydra():
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        assert compose_checked(compose, "config", [*TINY, "compile=true"]).compile is True
+        with pytest.raises(ConfigError, match=r"^compile='off': must be true or false$"):
+            compose_checked(compose, "config", [*TINY, "compile=off"])
+        with pytest.raises(HydraException, match="Ambiguous value for argument 'compile=true,false'"):
+            compose_checked(compose, "config", [*TINY, "compile=true,false"])  # a sweep where none runs
+        with pytest.raises(HydraException, match="Could not find 'algo/td3'"):
+            compose_checked(compose, "config", [*TINY, "algo=td3"])
 
 
 def test_the_schema_types_every_setting_and_the_command_line_check_accepts_good_ones():

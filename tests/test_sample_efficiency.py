@@ -38,9 +38,9 @@ def test_dry_run_prints_one_command_per_cell_and_seed(tmp_path):
     assert result.returncode == 0 and [line.split(" seed=")[1][0] for line in result.stdout.splitlines()] == ["1"]
     assert " algo=sac " in result.stdout
     result = _script("--dry-run", "--grid", "pendulum", "--cells", "sac,td3", "--out", str(tmp_path / "runs"))
-    assert result.returncode == 2 and result.stderr.strip().splitlines()[-1].endswith(
-        "--cells 'td3': not a cell of --grid; its cells: cbdpi, sac"
-    )
+    assert result.returncode == 2 and result.stderr.strip().splitlines() == [
+        "sample_efficiency: error: --cells 'td3': not a cell of --grid; its cells: cbdpi, sac"
+    ]
     assert not (tmp_path / "runs").exists()
 
 
