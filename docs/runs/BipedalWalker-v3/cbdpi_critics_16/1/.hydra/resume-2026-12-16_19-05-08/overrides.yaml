@@ -1,0 +1,5 @@
+- resume=/root/cbdpi-runs/BipedalWalker-v3/cbdpi_critics_16/1
+- eval.interval=5000
+- checkpoint.interval=2500
+- threads=1
+- collector.total_frames=50000

@@ -1,0 +1,7 @@
+- env=BipedalWalker-v3
+- algo=sac
+- eval.interval=5000
+- checkpoint.interval=10000
+- collector.total_frames=50000
+- threads=1
+- seed=2
