@@ -98,6 +98,7 @@ def test_a_saved_run_evaluates_again_in_a_fresh_process_to_what_it_logged(tmp_pa
     assert more["per_episode"][:2] == again["per_episode"] and len(more["per_episode"]) == 3
 
 
+@pytest.mark.slow  # runs the script in subprocesses
 def test_evaluating_what_is_not_a_saved_run_says_why_in_one_line(tmp_path):
     result = _evaluate_cli(tmp_path / "nowhere", cwd=tmp_path)
     assert result.returncode == 2 and "Traceback" not in result.stderr

@@ -22,6 +22,7 @@ def _script(*args, timeout=120) -> subprocess.CompletedProcess:
     return subprocess.run(command, capture_output=True, text=True, timeout=timeout, env=train_env())
 
 
+@pytest.mark.slow  # runs the script in subprocesses
 def test_dry_run_prints_one_command_per_cell_and_seed(tmp_path):
     result = _script("--dry-run", "--grid", "pendulum", "--out", str(tmp_path / "runs"), "eval.episodes=3")
     assert result.returncode == 0, result.stderr
@@ -44,6 +45,7 @@ def test_dry_run_prints_one_command_per_cell_and_seed(tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
+@pytest.mark.slow  # runs the script in subprocesses
 def test_a_bad_override_is_one_line_before_anything_starts(tmp_path):
     result = _script("--grid", "pendulum", "--out", str(tmp_path / "runs"), "critics=abc")
     assert result.returncode == 2 and "Traceback" not in result.stderr
