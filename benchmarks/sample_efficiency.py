@@ -35,6 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from cbdpi import plot  # noqa: E402
+from cbdpi.builders import usable_cores  # noqa: E402
 from cbdpi.checkpoint import CHECKPOINT_DIR, LOCK_FILE, checkpoint_frames, running_pid  # noqa: E402
 from cbdpi.errors import ConfigError, first_line  # noqa: E402
 from cbdpi.run import EXIT_STOPPED  # noqa: E402
@@ -418,7 +419,7 @@ def main(argv=None) -> int:
 
     status = 0
     if not args.plot_only:
-        threads = max(1, (os.cpu_count() or 1) // args.jobs) if args.jobs > 1 else None  # no oversubscription
+        threads = max(1, usable_cores() // args.jobs) if args.jobs > 1 else None  # no oversubscription
         planner = Planner(out, tuple(args.overrides), args.until, threads, checkout)
         cells = [cell for grid in args.grid for cell in GRIDS[grid]]
         if args.cells is not None:

@@ -45,6 +45,12 @@ from cbdpi.env_state import EpisodeReplay, NewWorldPerEpisode, carries_state_acr
 from cbdpi.errors import ConfigError, first_line
 
 
+def usable_cores() -> int:
+    """The CPUs this process may run on (its affinity: fewer than the machine's under taskset or a
+    container's CPU limit), which jobs sharing the machine divide between them."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 def tune_cpu() -> None:
     """The process-wide CPU settings the fast path is measured with: ``tune_malloc`` and flushing
     denormal floats to zero.

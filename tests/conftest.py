@@ -16,15 +16,14 @@ from cbdpi.algo.box import ActionBox
 from cbdpi.algo.critics import CriticEnsemble
 from cbdpi.algo.loss import CBDPILoss
 from cbdpi.algo.vae import ConditionalVAE
-from cbdpi.builders import tune_cpu
+from cbdpi.builders import tune_cpu, usable_cores
 
 # Under pytest-xdist (`-n 2`), the workers share the cores: each gets its share of threads, and so
 # do the train.py subprocesses it starts (OMP_NUM_THREADS), so that no two OpenMP pools fight over
 # one core (that costs 10x and more). Set before torch's worker threads exist.
 _WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
 if _WORKERS > 1:
-    _cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    _share = max(1, _cores // _WORKERS)
+    _share = max(1, usable_cores() // _WORKERS)
     if "OMP_NUM_THREADS" in os.environ:  # never more than the caller allowed
         _share = max(1, min(_share, int(os.environ["OMP_NUM_THREADS"])))
     os.environ["OMP_NUM_THREADS"] = str(_share)

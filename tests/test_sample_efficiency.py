@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from cbdpi.builders import usable_cores
 from cbdpi.checkpoint import checkpoint_frames, run_lock, save_checkpoint
 from conftest import ROOT, TINY, load_benchmark, train_env
 
@@ -66,7 +67,7 @@ def test_a_bad_override_is_one_line_before_anything_starts(tmp_path):
 
 
 def test_jobs_share_the_cores_and_a_schedule_stays_out_of_the_run_directory_name(tmp_path):
-    threads = max(1, (os.cpu_count() or 1) // 3)
+    threads = max(1, usable_cores() // 3)
     result = _script("--dry-run", "--grid", "ablations,bipedal", "--jobs", "3", "--seeds", "0", "--out", str(tmp_path))
     assert result.returncode == 0, result.stderr
     lines = result.stdout.strip().splitlines()
