@@ -3,7 +3,8 @@
     python benchmarks/sample_efficiency.py --grid pendulum [--seeds 0,1,2] [--jobs 2] [OVERRIDE ...]
     python benchmarks/sample_efficiency.py --grid bipedal --jobs 2 --until 25000  # every seed to 25k first
     python benchmarks/sample_efficiency.py --grid pendulum,ablations --dry-run    # print the commands
-    python benchmarks/sample_efficiency.py --plot-only                            # plot what --out holds
+    python benchmarks/sample_efficiency.py --plot-only                            # plot every run under --out
+    python benchmarks/sample_efficiency.py --grid bipedal --plot-only             # plot that grid's runs
     python benchmarks/sample_efficiency.py --out ~/runs --export docs/runs        # the small results, to commit
 
 Each (env, algo, overrides) cell of a preset runs one ``train.py`` process per seed in
@@ -11,7 +12,7 @@ Each (env, algo, overrides) cell of a preset runs one ``train.py`` process per s
 where it stopped: a finished run is skipped, a checkpointed one resumed (``train.py resume=``), so
 runs of many hours survive a stop of the machine up to their last checkpoint. Ctrl-C or SIGTERM
 stops the runs in flight with a checkpoint each (exit status 75). Extra OVERRIDEs (e.g.
-``collector.total_frames=5000``) go to every run. At the end ``cbdpi.plot`` reads everything under
+``collector.total_frames=5000``) go to every run. At the end ``cbdpi.plot`` reads the grid's runs under
 ``--out`` and writes ``docs/sample_efficiency.png`` and ``docs/sample_efficiency.md``. The grids
 take hours on a CPU.
 """
@@ -362,7 +363,10 @@ def _grids(value: str) -> list[str]:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--grid", type=_grids, default=["pendulum"], help=f"preset(s), comma-separated: {', '.join(GRIDS)}"
+        "--grid",
+        type=_grids,
+        default=None,
+        help=f"preset(s), comma-separated: {', '.join(GRIDS)}; default: pendulum (--plot-only: every run under --out)",
     )
     parser.add_argument(
         "--cells",
@@ -385,7 +389,9 @@ def main(argv=None) -> int:
         help="run train.py of this checkout (and its .venv), e.g. one pinned for long runs",
     )
     parser.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
-    parser.add_argument("--plot-only", action="store_true", help="run nothing; plot what --out holds")
+    parser.add_argument(
+        "--plot-only", action="store_true", help="run nothing; plot the grid's runs (without --grid: all) under --out"
+    )
     parser.add_argument(
         "--export",
         type=Path,
@@ -417,19 +423,19 @@ def main(argv=None) -> int:
         print(f"sample_efficiency: {copied} files of the runs under {out} copied to {args.export}", file=sys.stderr)
         return 0
 
+    cells = [cell for grid in args.grid or ["pendulum"] for cell in GRIDS[grid]]
+    if args.cells is not None:
+        chosen = args.cells.split(",")
+        names = list(dict.fromkeys(cell.name for cell in cells))
+        if unknown := [name for name in chosen if name not in names]:
+            message = f"--cells {','.join(unknown)!r}: not a cell of --grid; its cells: {', '.join(names)}"
+            print(f"sample_efficiency: error: {message}", file=sys.stderr)
+            return 2
+        cells = [cell for cell in cells if cell.name in chosen]
     status = 0
     if not args.plot_only:
         threads = max(1, usable_cores() // args.jobs) if args.jobs > 1 else None  # no oversubscription
         planner = Planner(out, tuple(args.overrides), args.until, threads, checkout)
-        cells = [cell for grid in args.grid for cell in GRIDS[grid]]
-        if args.cells is not None:
-            chosen = args.cells.split(",")
-            names = list(dict.fromkeys(cell.name for cell in cells))
-            if unknown := [name for name in chosen if name not in names]:
-                message = f"--cells {','.join(unknown)!r}: not a cell of --grid; its cells: {', '.join(names)}"
-                print(f"sample_efficiency: error: {message}", file=sys.stderr)
-                return 2
-            cells = [cell for cell in cells if cell.name in chosen]
         runs = [(cell, int(seed)) for cell in cells for seed in args.seeds.split(",")]
         try:  # every cell's configuration composes, before anything starts
             for cell in dict.fromkeys(cell for cell, _ in runs):
@@ -456,7 +462,16 @@ def main(argv=None) -> int:
             print("sample_efficiency: stopped; the same command continues the runs", file=sys.stderr)
             return status
 
-    plot_args = [str(out), "--out", str(args.png), "--table", str(args.table)]
+    # the grid's own cells, not whatever else --out holds (another grid's runs would join its figure)
+    if args.plot_only and args.grid is None and args.cells is None:
+        plot_paths = [out]
+    else:
+        plot_paths = [path for path in dict.fromkeys(out / cell.env / cell.name for cell in cells) if path.is_dir()]
+    if not plot_paths:
+        names = ", ".join(dict.fromkeys(f"{cell.env}/{cell.name}" for cell in cells))
+        print(f"sample_efficiency: error: no run of {names} under {out}", file=sys.stderr)
+        return 2
+    plot_args = [*map(str, plot_paths), "--out", str(args.png), "--table", str(args.table)]
     plot_args += [a for steps in args.steps for a in ("--steps", steps)]
     plot_args += ["--threshold", ",".join(f"{env}={value:g}" for env, value in THRESHOLDS.items())]
     plot_args += ["--train-threshold", ",".join(f"{env}={value:g}" for env, value in TRAIN_THRESHOLDS.items())]

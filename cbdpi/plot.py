@@ -436,8 +436,10 @@ def _mean_cell(cell: tuple[float, float, int] | None, seeds: int) -> str:
 
 
 def _median_cell(steps: Sequence[int], seeds: int) -> str:
+    """``median (each seed's step, sorted; reached/seeds)``: with 3 seeds a median alone hides the spread."""
     median = "–" if not steps else f"{statistics.median(steps):.0f}"  # an env step: no half steps
-    return f"{median} ({len(steps)}/{seeds})"
+    each = f"{', '.join(str(s) for s in sorted(steps))}; " if len(steps) > 1 else ""
+    return f"{median} ({each}{len(steps)}/{seeds})"
 
 
 def format_table(rows: Sequence[Row], train_window: int = DEFAULT_TRAIN_WINDOW) -> str:
@@ -445,10 +447,11 @@ def format_table(rows: Sequence[Row], train_window: int = DEFAULT_TRAIN_WINDOW) 
     lines = [
         "Deterministic evaluation return: mean ± std over seeds (ddof=0), linearly interpolated between "
         "evaluations; (k/n): only k of the n seeds reached that step. Steps to threshold: median over the "
-        "seeds that reached it, (reached/seeds). First training episode ≥ X: median env step at which "
-        "the first training episode with that return ended, over the seeds that had one. Training return "
-        f"(where shown): the mean of {train_window} consecutive training episodes, at the step the last "
-        "of them ended; 'train ≥ X': median first step at which it is ≥ X, (crossed/seeds).",
+        "seeds that reached it (their steps, sorted; reached/seeds). First training episode ≥ X: median "
+        "env step at which the first training episode with that return ended, over the seeds that had one. "
+        f"Training return (where shown): the mean of {train_window} consecutive training episodes, at the "
+        "step the last of them ended; 'train ≥ X': median first step at which it is ≥ X (the crossing "
+        "seeds' steps, sorted; crossed/seeds).",
     ]
     if any(row.terminated_at_steps is not None for row in rows):
         lines[0] += (

@@ -84,8 +84,11 @@ def test_table_numbers_match_hand_computed_ones(runs_dir, tmp_path):
     assert sorted(ablation.reached) == [4000, 5000] and ablation.median_steps == 4500
 
     assert "| label | seeds | eval @ 3000 | eval @ 5000 | steps to ≥ -400 | wall time (s) |" in table
-    assert "| cbdpi | 3 | -600.0 ± 81.6 | -200.0 ± 81.6 | 4000 (3/3) | 110 |" in table
-    assert "| cbdpi network.dueling=false | 3 | -766.7 ± 205.5 | -500.0 ± 100.0 (2/3) | 4500 (2/3) | 200 |" in table
+    assert "| cbdpi | 3 | -600.0 ± 81.6 | -200.0 ± 81.6 | 4000 (4000, 4000, 5000; 3/3) | 110 |" in table
+    assert (
+        "| cbdpi network.dueling=false | 3 | -766.7 ± 205.5 | -500.0 ± 100.0 (2/3) | 4500 (4000, 5000; 2/3) | 200 |"
+        in table
+    )
 
 
 def test_default_steps_are_common_steps_of_the_shortest_run(runs_dir):
@@ -114,7 +117,7 @@ def test_cli_writes_png_and_table(runs_dir, tmp_path, capsys):
     args = [str(runs_dir), "--out", str(png), "--table", str(md), "--threshold", "Pendulum-v1=-400,Other-v0=1"]
     assert plot.main([*args, "--steps", "3000,5000"]) == 0
     assert png.stat().st_size > 1000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "4500 (2/3)" in md.read_text()
+    assert "4500 (4000, 5000; 2/3)" in md.read_text()
     assert "cbdpi.plot: 6 runs" in capsys.readouterr().out
 
 
@@ -139,6 +142,21 @@ def test_benchmark_plot_only(runs_dir, tmp_path):
     assert result.returncode == 0, result.stderr
     assert png.stat().st_size > 0
     assert "steps to ≥ -200" in md.read_text()
+    assert "| cbdpi network.dueling=false |" in md.read_text()  # without --grid: every run under --out
+
+
+@pytest.mark.slow  # runs the script in subprocesses
+def test_benchmark_plot_only_plots_the_grids_cells_alone(runs_dir, tmp_path):
+    png, md = tmp_path / "se.png", tmp_path / "se.md"
+    args = ["--plot-only", "--out", str(runs_dir), "--png", str(png), "--table", str(md)]
+    result = _benchmark(*args, "--grid", "pendulum")  # its cells: Pendulum-v1/cbdpi and /sac
+    assert result.returncode == 0, result.stderr
+    assert "| cbdpi | 3 |" in md.read_text() and "dueling" not in md.read_text()
+    result = _benchmark(*args, "--grid", "mountaincar")
+    assert result.returncode == 2
+    assert result.stderr.strip() == (
+        f"sample_efficiency: error: no run of MountainCarContinuous-v0/cbdpi, MountainCarContinuous-v0/sac under {runs_dir}"
+    )
 
 
 def test_train_threshold_and_per_env_steps(runs_dir, tmp_path):
@@ -209,7 +227,7 @@ def test_smoothed_training_return_and_its_crossings_hand_computed(tmp_path):
     assert row.crossings == {-100.0: (600, 800), 0.0: (1000,)}
     table = plot.format_table([row], train_window=2)
     assert "| train @ 600 | train @ 900 | train ≥ -100 | train ≥ 0 |" in table
-    assert "| -102.5 ± 7.5 | -50.0 ± 20.0 | 700 (2/2) | 1000 (1/2) |" in table
+    assert "| -102.5 ± 7.5 | -50.0 ± 20.0 | 700 (600, 800; 2/2) | 1000 (1/2) |" in table
     png = tmp_path / "curves.png"
     assert plot.main([str(tmp_path), "--out", str(png), "--train-window", "2", "--train-crossing", f"{env}=-100"]) == 0
     assert png.stat().st_size > 0
