@@ -476,7 +476,7 @@ def main(argv=None) -> int:
     plot_args += ["--threshold", ",".join(f"{env}={value:g}" for env, value in THRESHOLDS.items())]
     plot_args += ["--train-threshold", ",".join(f"{env}={value:g}" for env, value in TRAIN_THRESHOLDS.items())]
     crossings = [f"{env}={value:g}" for env, values in TRAIN_CROSSINGS.items() for value in values]
-    plot_args += ["--train-crossing", ",".join(crossings)]
+    plot_args += ["--train-crossing", ",".join(crossings), "--per-seed"]
     status = plot.main(plot_args)
     if status == 0 and "## BipedalWalker-v3" in args.table.read_text():
         with open(args.table, "a") as f:

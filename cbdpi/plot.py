@@ -13,7 +13,8 @@ give the deterministic evaluation return, mean and std (over seeds, ddof=0), per
 and the training episodes' return smoothed over a trailing window of episodes (``--train-window``,
 x = the env step at which each episode ended), the paper's Figure 1 quantity, and the share of
 those episodes that the env ended before its time limit (a fall, a crash, a goal reached): what
-tells "stopped falling" from "falls less badly" where returns alone cannot.
+tells "stopped falling" from "falls less badly" where returns alone cannot. ``--per-seed`` adds
+a table with each run's own numbers, which a mean and std over 3 seeds hide.
 """
 
 from __future__ import annotations
@@ -344,6 +345,11 @@ class Row:
     terminated_at_steps: dict[int, tuple[float, float, int] | None] | None = None
 
 
+def _env_steps(runs: Sequence[Run], env: str, per_env: dict[str | None, Sequence[int]]) -> list[int]:
+    chosen = per_env.get(env) or per_env.get(None)
+    return list(chosen) if chosen else default_steps([r for r in runs if r.env == env])
+
+
 def summarize(
     runs: Sequence[Run],
     steps: Sequence[int] | dict[str | None, Sequence[int]] | None = None,
@@ -368,8 +374,7 @@ def summarize(
     per_env = steps if isinstance(steps, dict) else {None: steps}
     rows = []
     for (env, label), group in group_runs(runs).items():
-        chosen = per_env.get(env) or per_env.get(None)
-        env_steps = list(chosen) if chosen else default_steps([r for r in runs if r.env == env])
+        env_steps = _env_steps(runs, env, per_env)
         at_steps = {step: _cell(r.value_at(step) for r in group) for step in env_steps}
         threshold = thresholds.get(env)
         reached = []
@@ -495,6 +500,54 @@ def format_table(rows: Sequence[Row], train_window: int = DEFAULT_TRAIN_WINDOW) 
     return "\n".join(lines) + "\n"
 
 
+def format_seed_table(
+    runs: Sequence[Run],
+    steps: Sequence[int] | dict[str | None, Sequence[int]] | None = None,
+    train_crossings: dict[str, Sequence[float]] | None = None,
+    train_window: int = DEFAULT_TRAIN_WINDOW,
+) -> str:
+    """Markdown: per env, one row per run, the numbers a mean over 3 seeds hides.
+
+    Evaluation return at the step columns, the last smoothed training return (and the step its
+    window ended), each crossing step of ``train_crossings``, and how many training episodes the
+    env ended before its time limit (all, and those ending after the first step column)."""
+    per_env = steps if isinstance(steps, dict) else {None: steps}
+    train_crossings = train_crossings or {}
+    lines = []
+    for env in sorted({run.env for run in runs}):
+        env_runs = [run for group in group_runs(runs).values() for run in group if run.env == env]
+        env_steps = _env_steps(runs, env, per_env)
+        crossings = list(train_crossings.get(env, ()))
+        ended = any(run.ended_early for run in env_runs)
+        header = ["label", "seed", "frames", "eval @ " + " / ".join(map(str, env_steps))]
+        header.append(f"training return (last {train_window} episodes, to step)")
+        header += [f"train ≥ {_fmt(value)}" for value in crossings]
+        if ended:
+            header.append(f"training episodes ended early: all / after {env_steps[0]}")
+        header.append("wall time (s)")
+        lines += ["", f"## {env}, per seed", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        for run in env_runs:
+            evals = [run.value_at(step) for step in env_steps]
+            train_steps, train_values = run.smoothed_train(train_window)
+            cells = [
+                run.label,
+                "–" if run.seed is None else str(run.seed),
+                "–" if run.frames is None else f"{run.frames:.0f}",
+            ]
+            cells.append(" / ".join("–" if v is None else f"{v:.0f}" for v in evals))
+            cells.append(f"{train_values[-1]:.1f} ({train_steps[-1]:.0f})" if len(train_steps) else "–")
+            for value in crossings:
+                step = run.first_smoothed_train_step(value, train_window)
+                cells.append("–" if step is None else str(step))
+            if ended:
+                after = [e for step, e in run.train_terminated if step > env_steps[0]]
+                total = sum(e for _, e in run.train_terminated)
+                cells.append(f"{total:.0f} of {len(run.train_terminated)} / {sum(after):.0f} of {len(after)}")
+            cells.append("–" if run.seconds is None else f"{run.seconds:.0f}")
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def write_table(
     runs: Sequence[Run],
     path: str | Path | None = None,
@@ -503,10 +556,14 @@ def write_table(
     train_thresholds: dict[str, float] | None = None,
     train_crossings: dict[str, Sequence[float]] | None = None,
     train_window: int = DEFAULT_TRAIN_WINDOW,
+    per_seed: bool = False,
 ) -> str:
-    """The markdown table of ``summarize``; written to ``path`` if given. Returns the markdown."""
+    """The markdown table of ``summarize`` (and, ``per_seed``, ``format_seed_table``'s after it);
+    written to ``path`` if given. Returns the markdown."""
     rows = summarize(runs, steps, thresholds, train_thresholds, train_crossings, train_window)
     table = format_table(rows, train_window)
+    if per_seed:
+        table += format_seed_table(runs, steps, train_crossings, train_window)
     if path is not None:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         Path(path).write_text(table)
@@ -675,6 +732,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         "(repeatable, several per env)",
     )
     parser.add_argument(
+        "--per-seed", action="store_true", help="also a table with one row per run (each seed's numbers)"
+    )
+    parser.add_argument(
         "--train-window", type=int, default=DEFAULT_TRAIN_WINDOW, help="episodes per smoothed training return"
     )
     parser.add_argument(
@@ -699,7 +759,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except NoRunsError as err:
         print(f"cbdpi.plot: error: {err}", file=sys.stderr)
         return 2
-    table = write_table(runs, args.table, steps, thresholds, train_thresholds, train_crossings, args.train_window)
+    table = write_table(
+        runs, args.table, steps, thresholds, train_thresholds, train_crossings, args.train_window, args.per_seed
+    )
     plot_curves(runs, args.out, thresholds, args.train_window)
     print(table, end="")
     print(f"cbdpi.plot: {len(runs)} runs; wrote {args.out}" + (f" and {args.table}" if args.table else ""))

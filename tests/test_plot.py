@@ -117,7 +117,11 @@ def test_cli_writes_png_and_table(runs_dir, tmp_path, capsys):
     args = [str(runs_dir), "--out", str(png), "--table", str(md), "--threshold", "Pendulum-v1=-400,Other-v0=1"]
     assert plot.main([*args, "--steps", "3000,5000"]) == 0
     assert png.stat().st_size > 1000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "4500 (4000, 5000; 2/3)" in md.read_text()
+    assert "4500 (4000, 5000; 2/3)" in md.read_text() and "per seed" not in md.read_text()
+    assert plot.main([*args, "--steps", "3000,5000", "--per-seed"]) == 0
+    # ablation seed 2 (offset 300, 4000 steps): -1200 + 300 + 400 = -500 at 3000, none at 5000
+    assert "## Pendulum-v1, per seed" in md.read_text()
+    assert "| cbdpi network.dueling=false | 2 | 4000 | -500 / – | – | 200 |" in md.read_text()
     assert "cbdpi.plot: 6 runs" in capsys.readouterr().out
 
 
@@ -264,6 +268,13 @@ def test_share_of_episodes_the_env_ended_logged_or_derived_from_episode_lengths(
     table = plot.format_table([row], train_window=2)
     assert "| ended early @ 200 | ended early @ 260 |" in table and "| 25% ± 25 | 75% ± 25 |" in table
     assert "'Ended early': the share" in table
+    # per seed (window 2): seed 0's last window (-120, -110) ends at 260, its first (-50, -40) at 200
+    # is past -100; the env ended 2 of its 4 episodes, both after 200; seed 1: 1 of 2, none after 200
+    seeds = plot.format_seed_table(list(runs.values()), [200, 2000], {env: [-100.0]}, train_window=2)
+    assert "| label | seed | frames | eval @ 200 / 2000 | training return (last 2 episodes, to step) |" in seeds
+    assert "| train ≥ -100 | training episodes ended early: all / after 200 | wall time (s) |" in seeds
+    assert "| cbdpi | 0 | 2000 | – / -90 | -115.0 (260) | 200 | 2 of 4 / 2 of 2 | 10 |" in seeds
+    assert "| cbdpi | 1 | 2000 | – / -90 | -85.0 (130) | 130 | 1 of 2 / 0 of 0 | 10 |" in seeds
     # an env whose episodes all ran to the time limit (Pendulum never terminates): no column
     pendulum = tmp_path / "Pendulum-v1" / "cbdpi" / "0"
     _make_run(pendulum, "cbdpi", 0, ["algo=cbdpi"], [-100.0, -90.0], 10)
@@ -272,6 +283,7 @@ def test_share_of_episodes_the_env_ended_logged_or_derived_from_episode_lengths(
     [row] = plot.summarize([plot.load_run(pendulum)], steps=[200], train_crossings={"Pendulum-v1": [-100.0]})
     assert row.train_at_steps is not None and row.terminated_at_steps is None
     assert "nded early" not in plot.format_table([row])
+    assert "nded early" not in plot.format_seed_table([plot.load_run(pendulum)], [200])
     # several envs per collector: episode lengths cannot be read off the end steps, so no column
     config["env"]["num_envs"] = 4
     (derived / "config.yaml").write_text(yaml.safe_dump(config))
