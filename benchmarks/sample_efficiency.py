@@ -366,7 +366,8 @@ def main(argv=None) -> int:
         "--grid",
         type=_grids,
         default=None,
-        help=f"preset(s), comma-separated: {', '.join(GRIDS)}; default: pendulum (--plot-only: every run under --out)",
+        help=f"preset(s), comma-separated: {', '.join(GRIDS)}; default: pendulum (--plot-only without --cells: "
+        "every run under --out)",
     )
     parser.add_argument(
         "--cells",
@@ -390,7 +391,9 @@ def main(argv=None) -> int:
     )
     parser.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     parser.add_argument(
-        "--plot-only", action="store_true", help="run nothing; plot the grid's runs (without --grid: all) under --out"
+        "--plot-only",
+        action="store_true",
+        help="run nothing; plot the grid's runs under --out (without --grid and --cells: all of them)",
     )
     parser.add_argument(
         "--export",

@@ -14,7 +14,7 @@ and the training episodes' return smoothed over a trailing window of episodes (`
 x = the env step at which each episode ended), the paper's Figure 1 quantity, and the share of
 those episodes that the env ended before its time limit (a fall, a crash, a goal reached): what
 tells "stopped falling" from "falls less badly" where returns alone cannot. ``--per-seed`` adds
-a table with each run's own numbers, which a mean and std over 3 seeds hide.
+a table with each run's own numbers, which a mean and std over a few seeds hide.
 """
 
 from __future__ import annotations
@@ -453,7 +453,8 @@ def format_table(rows: Sequence[Row], train_window: int = DEFAULT_TRAIN_WINDOW) 
         "Deterministic evaluation return: mean ± std over seeds (ddof=0), linearly interpolated between "
         "evaluations; (k/n): only k of the n seeds reached that step. Steps to threshold: median over the "
         "seeds that reached it (their steps, sorted; reached/seeds). First training episode ≥ X: median "
-        "env step at which the first training episode with that return ended, over the seeds that had one. "
+        "env step at which the first training episode with that return ended, over the seeds that had one "
+        "(their steps, sorted; had one/seeds). "
         f"Training return (where shown): the mean of {train_window} consecutive training episodes, at the "
         "step the last of them ended; 'train ≥ X': median first step at which it is ≥ X (the crossing "
         "seeds' steps, sorted; crossed/seeds).",
@@ -505,47 +506,57 @@ def format_seed_table(
     steps: Sequence[int] | dict[str | None, Sequence[int]] | None = None,
     train_crossings: dict[str, Sequence[float]] | None = None,
     train_window: int = DEFAULT_TRAIN_WINDOW,
+    thresholds: dict[str, float] | None = None,
+    train_thresholds: dict[str, float] | None = None,
 ) -> str:
-    """Markdown: per env, one row per run, the numbers a mean over 3 seeds hides.
+    """Markdown: per env, one row per run, the numbers a mean over seeds hides.
 
     Evaluation return at the step columns, the last smoothed training return (and the step its
-    window ended), each crossing step of ``train_crossings``, and how many training episodes the
-    env ended before its time limit (all, and those ending after the first step column)."""
+    window ended), each crossing step of ``train_crossings``, the steps of ``thresholds`` and
+    ``train_thresholds`` as in ``format_table``, and how many training episodes the env ended
+    before its time limit: all, and those ending after the first step column (past the warm-up
+    and the first falls, where "stopped falling" shows)."""
     per_env = steps if isinstance(steps, dict) else {None: steps}
-    train_crossings = train_crossings or {}
+    train_crossings, thresholds, train_thresholds = train_crossings or {}, thresholds or {}, train_thresholds or {}
+    groups = group_runs(runs)
     lines = []
     for env in sorted({run.env for run in runs}):
-        env_runs = [run for group in group_runs(runs).values() for run in group if run.env == env]
-        env_steps = _env_steps(runs, env, per_env)
-        crossings = list(train_crossings.get(env, ()))
+        env_runs = [run for (group_env, _), group in groups.items() if group_env == env for run in group]
+        env_steps = sorted(set(_env_steps(runs, env, per_env)))
+        crossings = sorted(train_crossings.get(env, ()))
+        threshold, train_threshold = thresholds.get(env), train_thresholds.get(env)
         ended = any(run.ended_early for run in env_runs)
         header = ["label", "seed", "frames", "eval @ " + " / ".join(map(str, env_steps))]
-        header.append(f"training return (last {train_window} episodes, to step)")
+        header.append(f"training return (last {train_window} episodes, at step)")
         header += [f"train ≥ {_fmt(value)}" for value in crossings]
-        if ended:
-            header.append(f"training episodes ended early: all / after {env_steps[0]}")
+        header += [] if threshold is None else [f"steps to ≥ {_fmt(threshold)}"]
+        header += [] if train_threshold is None else [f"first training episode ≥ {_fmt(train_threshold)}"]
+        header += [f"training episodes ended early: all / after {env_steps[0]}"] if ended else []
         header.append("wall time (s)")
         lines += ["", f"## {env}, per seed", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         for run in env_runs:
-            evals = [run.value_at(step) for step in env_steps]
             train_steps, train_values = run.smoothed_train(train_window)
-            cells = [
-                run.label,
-                "–" if run.seed is None else str(run.seed),
-                "–" if run.frames is None else f"{run.frames:.0f}",
-            ]
-            cells.append(" / ".join("–" if v is None else f"{v:.0f}" for v in evals))
+            cells = [run.label, _or_dash(run.seed), _or_dash(run.frames)]
+            cells.append(" / ".join(_or_dash(run.value_at(step)) for step in env_steps))
             cells.append(f"{train_values[-1]:.1f} ({train_steps[-1]:.0f})" if len(train_steps) else "–")
-            for value in crossings:
-                step = run.first_smoothed_train_step(value, train_window)
-                cells.append("–" if step is None else str(step))
-            if ended:
+            cells += [_or_dash(run.first_smoothed_train_step(value, train_window)) for value in crossings]
+            if threshold is not None:
+                cells.append(_or_dash(run.first_step_reaching(threshold)))
+            if train_threshold is not None:
+                cells.append(_or_dash(run.first_train_step_reaching(train_threshold)))
+            if ended and not run.train_terminated:  # neither logged nor derivable for this run
+                cells.append("–")
+            elif ended:
                 after = [e for step, e in run.train_terminated if step > env_steps[0]]
                 total = sum(e for _, e in run.train_terminated)
                 cells.append(f"{total:.0f} of {len(run.train_terminated)} / {sum(after):.0f} of {len(after)}")
-            cells.append("–" if run.seconds is None else f"{run.seconds:.0f}")
+            cells.append(_or_dash(run.seconds))
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _or_dash(value: float | None) -> str:
+    return "–" if value is None else f"{value:.0f}"
 
 
 def write_table(
@@ -563,7 +574,7 @@ def write_table(
     rows = summarize(runs, steps, thresholds, train_thresholds, train_crossings, train_window)
     table = format_table(rows, train_window)
     if per_seed:
-        table += format_seed_table(runs, steps, train_crossings, train_window)
+        table += format_seed_table(runs, steps, train_crossings, train_window, thresholds, train_thresholds)
     if path is not None:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         Path(path).write_text(table)

@@ -121,7 +121,8 @@ def test_cli_writes_png_and_table(runs_dir, tmp_path, capsys):
     assert plot.main([*args, "--steps", "3000,5000", "--per-seed"]) == 0
     # ablation seed 2 (offset 300, 4000 steps): -1200 + 300 + 400 = -500 at 3000, none at 5000
     assert "## Pendulum-v1, per seed" in md.read_text()
-    assert "| cbdpi network.dueling=false | 2 | 4000 | -500 / – | – | 200 |" in md.read_text()
+    # ... and its evaluations -900, -700, -500, -300 first reach -400 at 4000
+    assert "| cbdpi network.dueling=false | 2 | 4000 | -500 / – | – | 4000 | 200 |" in md.read_text()
     assert "cbdpi.plot: 6 runs" in capsys.readouterr().out
 
 
@@ -140,6 +141,7 @@ def _benchmark(*args):
     return subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.slow  # runs the script in a subprocess
 def test_benchmark_plot_only(runs_dir, tmp_path):
     png, md = tmp_path / "se.png", tmp_path / "se.md"
     result = _benchmark("--plot-only", "--out", str(runs_dir), "--png", str(png), "--table", str(md))
@@ -147,6 +149,7 @@ def test_benchmark_plot_only(runs_dir, tmp_path):
     assert png.stat().st_size > 0
     assert "steps to ≥ -200" in md.read_text()
     assert "| cbdpi network.dueling=false |" in md.read_text()  # without --grid: every run under --out
+    assert "## Pendulum-v1, per seed" in md.read_text()
 
 
 @pytest.mark.slow  # runs the script in subprocesses
@@ -156,11 +159,9 @@ def test_benchmark_plot_only_plots_the_grids_cells_alone(runs_dir, tmp_path):
     result = _benchmark(*args, "--grid", "pendulum")  # its cells: Pendulum-v1/cbdpi and /sac
     assert result.returncode == 0, result.stderr
     assert "| cbdpi | 3 |" in md.read_text() and "dueling" not in md.read_text()
-    result = _benchmark(*args, "--grid", "mountaincar")
+    result = _benchmark(*args, "--grid", "pendulum", "--cells", "sac")
     assert result.returncode == 2
-    assert result.stderr.strip() == (
-        f"sample_efficiency: error: no run of MountainCarContinuous-v0/cbdpi, MountainCarContinuous-v0/sac under {runs_dir}"
-    )
+    assert result.stderr.strip() == f"sample_efficiency: error: no run of Pendulum-v1/sac under {runs_dir}"
 
 
 def test_train_threshold_and_per_env_steps(runs_dir, tmp_path):
@@ -271,7 +272,7 @@ def test_share_of_episodes_the_env_ended_logged_or_derived_from_episode_lengths(
     # per seed (window 2): seed 0's last window (-120, -110) ends at 260, its first (-50, -40) at 200
     # is past -100; the env ended 2 of its 4 episodes, both after 200; seed 1: 1 of 2, none after 200
     seeds = plot.format_seed_table(list(runs.values()), [200, 2000], {env: [-100.0]}, train_window=2)
-    assert "| label | seed | frames | eval @ 200 / 2000 | training return (last 2 episodes, to step) |" in seeds
+    assert "| label | seed | frames | eval @ 200 / 2000 | training return (last 2 episodes, at step) |" in seeds
     assert "| train ≥ -100 | training episodes ended early: all / after 200 | wall time (s) |" in seeds
     assert "| cbdpi | 0 | 2000 | – / -90 | -115.0 (260) | 200 | 2 of 4 / 2 of 2 | 10 |" in seeds
     assert "| cbdpi | 1 | 2000 | – / -90 | -85.0 (130) | 130 | 1 of 2 / 0 of 0 | 10 |" in seeds
@@ -288,6 +289,8 @@ def test_share_of_episodes_the_env_ended_logged_or_derived_from_episode_lengths(
     config["env"]["num_envs"] = 4
     (derived / "config.yaml").write_text(yaml.safe_dump(config))
     assert plot.load_run(derived).train_terminated == ()
+    seeds = plot.format_seed_table([plot.load_run(derived), runs[1]], [200, 2000], train_window=2)
+    assert "| cbdpi | 0 | 2000 | – / -90 | -115.0 (260) | – | 10 |" in seeds  # unknown, not "0 of 0"
     # a registered Gymnasium env without its own limit in the config: the registry's (1600 steps)
     cfg = OmegaConf.create({"env": {"name": env, "constructor": "torchrl.envs.GymEnv", "max_episode_steps": None}})
     assert plot._time_limit(cfg) == 1600
