@@ -292,13 +292,22 @@ def mean_curve(runs: Sequence[Run], beyond: bool = False) -> tuple[np.ndarray, n
 
 
 def _mean_over(curves, beyond: bool, stepwise: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    if any(len(steps) == 0 for steps, _ in curves):
+    present = [(steps, values) for steps, values in curves if len(steps)]
+    if not present:
         return None
-    lo, hi = max(steps[0] for steps, _ in curves), min(steps[-1] for steps, _ in curves)
-    if beyond:
-        lo, hi = hi, max(steps[-1] for steps, _ in curves)
-        if hi <= lo:
+    if len(present) < len(curves):
+        # a run with no point yet (e.g. fewer training episodes than the window): no step has all
+        # runs, so the whole curve is the continuation, over the runs that reach each step
+        if not beyond:
             return None
+        curves = present
+        lo, hi = min(steps[0] for steps, _ in curves), max(steps[-1] for steps, _ in curves)
+    else:
+        lo, hi = max(steps[0] for steps, _ in curves), min(steps[-1] for steps, _ in curves)
+        if beyond:
+            lo, hi = hi, max(steps[-1] for steps, _ in curves)
+            if hi <= lo:
+                return None
     grid = np.unique(np.concatenate([steps for steps, _ in curves]))
     grid = grid[(grid >= lo) & (grid <= hi)]
     rows = []
@@ -581,14 +590,17 @@ def write_table(
     return table
 
 
-def _band(ax, steps, mean, std, label, continuation=None):
-    """A mean line with its ± std band; ``continuation`` (the same over fewer seeds) dashed."""
-    (line,) = ax.plot(steps, mean, label=label, marker="o" if len(steps) < 2 else None)
-    ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2, linewidth=0)
+def _band(ax, curve, continuation, label: str, color: str) -> None:
+    """A mean line with its ± std band; ``continuation`` (the same over fewer seeds) dashed; either
+    may be None. One ``color`` per label in every panel, so one legend serves them all."""
+    if curve is not None:
+        steps, mean, std = curve
+        ax.plot(steps, mean, label=label, color=color, marker="o" if len(steps) < 2 else None)
+        ax.fill_between(steps, mean - std, mean + std, color=color, alpha=0.2, linewidth=0)
     if continuation is not None:
         steps, mean, std = continuation
-        ax.plot(steps, mean, color=line.get_color(), linestyle="--", linewidth=1)
-        ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.1, linewidth=0)
+        ax.plot(steps, mean, color=color, linestyle="--", linewidth=1, marker="o" if len(steps) < 2 else None)
+        ax.fill_between(steps, mean - std, mean + std, color=color, alpha=0.1, linewidth=0)
 
 
 def mean_train_curve(
@@ -645,9 +657,8 @@ def plot_curves(
     axes = fig.subplots(rows, len(envs), squeeze=False)
     for column, env in enumerate(envs):
         eval_ax = axes[0][column]
-        for (group_env, label), group in groups.items():
-            if group_env != env:
-                continue
+        env_groups = [(label, group) for (group_env, label), group in groups.items() if group_env == env]
+        for index, (label, group) in enumerate(env_groups):
             curves = [(0, mean_curve(group), mean_curve(group, beyond=True))]
             for row, shown, curve_of in [
                 (1, with_train, mean_train_curve),
@@ -658,8 +669,7 @@ def plot_curves(
             partial = any(beyond is not None for _, _, beyond in curves)
             name = textwrap.fill(f"{label} (n={len(group)}" + ("; dashed: fewer seeds" if partial else "") + ")", 60)
             for row, curve, beyond in curves:
-                if curve is not None:
-                    _band(axes[row][column], *curve, name, beyond)
+                _band(axes[row][column], curve, beyond, name, f"C{index % 10}")
         if env in thresholds:
             eval_ax.axhline(thresholds[env], color="grey", linestyle="--", linewidth=1)
         eval_ax.set_title(env)
@@ -677,8 +687,10 @@ def plot_curves(
         for ax in panels:
             ax.set_xlabel("env steps")
             ax.grid(alpha=0.3)
-        legend_ax = next(ax for ax in reversed(panels) if ax.get_legend_handles_labels()[0] or ax is eval_ax)
-        legend_ax.legend(fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.15))
+        # below the column, with the evaluation panel's lines: every label has one there (a run
+        # without evaluations is not loaded), and the colours are the same in every panel
+        handles, labels = eval_ax.get_legend_handles_labels()
+        panels[-1].legend(handles, labels, fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.15))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120, bbox_inches="tight")

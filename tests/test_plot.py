@@ -196,7 +196,7 @@ def _write_train_episodes(run_dir: Path, env: str, rows):
 def test_smoothed_training_return_and_its_crossings_hand_computed(tmp_path):
     # window 2: seed 0's episodes -120, -110, -80, 20, 60 end at 100, 300, 600, 900, 1000, so its
     # means are -115 @300, -95 @600, -30 @900, 40 @1000; seed 1's -130, -130, -90, -50 give
-    # -130 @200, -110 @500, -70 @800
+    # -130 @400, -110 @500, -70 @800
     env = "BipedalWalker-v3"
     episodes = {
         0: [(100, -120.0), (300, -110.0), (600, -80.0), (900, 20.0), (1000, 60.0)],
@@ -225,6 +225,19 @@ def test_smoothed_training_return_and_its_crossings_hand_computed(tmp_path):
     assert running.frames == 700 and running.smoothed_train_at(700, window=2) == -80
     assert running.smoothed_train_at(701, window=2) is None  # not held past where the run is
     shutil.rmtree(in_flight)
+    # a seed without a full window yet (seed 2, one episode): no step has every seed, so the
+    # label's whole training curve is the dashed one, over the seeds there are
+    young = tmp_path / env / "cbdpi" / "2"
+    _make_run(young, "cbdpi", 2, ["algo=cbdpi"], [-100.0], 10, env=env)
+    _write_train_episodes(young, env, [(150, -140.0)])
+    with_young = [*runs, plot.load_run(young)]
+    assert plot.mean_train_curve(with_young, window=2) is None
+    steps, mean, _ = plot.mean_train_curve(with_young, window=2, beyond=True)
+    # seed 0's windows: -115 @300, -95 @600, -30 @900, 40 @1000; seed 1's: -130 @400, -110 @500, -70 @800
+    assert steps.tolist() == [300, 400, 500, 600, 800, 900, 1000]
+    assert mean.tolist() == [-115, -122.5, -112.5, -102.5, -82.5, -30, 40]
+    assert plot.plot_curves(with_young, tmp_path / "young.png", train_window=2).stat().st_size > 0
+    shutil.rmtree(young)
     [row] = plot.summarize(runs, steps=[600, 900], train_crossings={env: [-100.0, 0.0]}, train_window=2)
     # train @ 600: seed 0 -95, seed 1 -110 (its window ending at 500) -> mean -102.5, std 7.5
     assert row.train_at_steps[600] == pytest.approx((-102.5, 7.5, 2))

@@ -1,0 +1,8 @@
+- env=BipedalWalker-v3
+- algo=cbdpi
+- seed=2
+- critics=16
+- eval.interval=5000
+- checkpoint.interval=2500
+- collector.total_frames=25000
+- threads=1
