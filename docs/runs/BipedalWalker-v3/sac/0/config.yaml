@@ -16,7 +16,7 @@ env:
   observation_keys: null
   new_world_per_episode: auto
 collector:
-  total_frames: 50000
+  total_frames: 100000
   frames_per_batch: 1
   init_random_frames: 1000
   num_collectors: 1

@@ -1,0 +1,5 @@
+- resume=/root/cbdpi-runs/BipedalWalker-v3/cbdpi_critics_16/1
+- eval.interval=5000
+- checkpoint.interval=2500
+- collector.total_frames=25000
+- threads=1
