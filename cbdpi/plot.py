@@ -354,7 +354,12 @@ class Row:
     terminated_at_steps: dict[int, tuple[float, float, int] | None] | None = None
 
 
-def _env_steps(runs: Sequence[Run], env: str, per_env: dict[str | None, Sequence[int]]) -> list[int]:
+def _env_steps(
+    runs: Sequence[Run], env: str, steps: Sequence[int] | dict[str | None, Sequence[int]] | None
+) -> list[int]:
+    """``env``'s step columns: ``steps`` for every env or per env (key None for the others), else
+    ``default_steps`` of its runs."""
+    per_env = steps if isinstance(steps, dict) else {None: steps}
     chosen = per_env.get(env) or per_env.get(None)
     return list(chosen) if chosen else default_steps([r for r in runs if r.env == env])
 
@@ -380,10 +385,9 @@ def summarize(
     thresholds = thresholds or {}
     train_thresholds = train_thresholds or {}
     train_crossings = train_crossings or {}
-    per_env = steps if isinstance(steps, dict) else {None: steps}
     rows = []
     for (env, label), group in group_runs(runs).items():
-        env_steps = _env_steps(runs, env, per_env)
+        env_steps = _env_steps(runs, env, steps)
         at_steps = {step: _cell(r.value_at(step) for r in group) for step in env_steps}
         threshold = thresholds.get(env)
         reached = []
@@ -505,7 +509,7 @@ def format_table(rows: Sequence[Row], train_window: int = DEFAULT_TRAIN_WINDOW) 
                 cells.append(_median_cell(row.reached, row.seeds))
             if train_threshold is not None:
                 cells.append(_median_cell(row.train_reached, row.seeds))
-            cells.append("–" if row.seconds is None else f"{row.seconds:.0f}")
+            cells.append(_or_dash(row.seconds))
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -525,13 +529,12 @@ def format_seed_table(
     ``train_thresholds`` as in ``format_table``, and how many training episodes the env ended
     before its time limit: all, and those ending after the first step column (past the warm-up
     and the first falls, where "stopped falling" shows)."""
-    per_env = steps if isinstance(steps, dict) else {None: steps}
     train_crossings, thresholds, train_thresholds = train_crossings or {}, thresholds or {}, train_thresholds or {}
     groups = group_runs(runs)
     lines = []
     for env in sorted({run.env for run in runs}):
         env_runs = [run for (group_env, _), group in groups.items() if group_env == env for run in group]
-        env_steps = sorted(set(_env_steps(runs, env, per_env)))
+        env_steps = sorted(set(_env_steps(runs, env, steps)))
         crossings = sorted(train_crossings.get(env, ()))
         threshold, train_threshold = thresholds.get(env), train_thresholds.get(env)
         ended = any(run.ended_early for run in env_runs)
