@@ -17,7 +17,6 @@ from omegaconf import DictConfig, OmegaConf
 
 from cbdpi.config import discard_new_directories
 from cbdpi.errors import ConfigError, NonFiniteLossError
-from cbdpi.run import EXIT_STOPPED, StopRequest, train  # noqa: F401 (the tests' entry points)
 from cbdpi.validation import check_command_line, resume_config
 
 # hydra.run.dir of a resumed run is the run's own directory (conf/config.yaml), and Hydra's
@@ -32,6 +31,8 @@ CONFIG_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "conf")
 
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> float:
+    from cbdpi.run import EXIT_STOPPED, train  # torch and TorchRL load here, after the command line's check
+
     hydra_cfg = HydraConfig.get()
     resuming = cfg.resume is not None
     try:

@@ -11,10 +11,11 @@ from torchrl.envs import GymEnv, Transform, TransformedEnv
 from cbdpi.checkpoint import CHECKPOINT_DIR, LATEST, latest_checkpoint, run_lock
 from cbdpi.errors import ConfigError, NonFiniteLossError
 from cbdpi.guard import NonFiniteGuard
+from cbdpi.run import train
 from cbdpi.validation import check_command_line, compose_checked, resume_config, validate_config
 from conftest import ROOT, compose_config, run_train
 from conftest import TINY as TINY_RUN
-from train import CONFIG_DIR, train
+from train import CONFIG_DIR
 
 # Pendulum, no evaluation, no logger: the errors come from building the run, not from running it
 TINY = ["env=Pendulum-v1", *TINY_RUN, "eval.interval=0", "logger.backend=none"]

@@ -10,8 +10,8 @@ from tensordict import TensorDict
 from cbdpi.algo.loss import draw_noise
 from cbdpi.algo.updater import CBDPIUpdater
 from cbdpi.algo.vae import ConditionalVAE
+from cbdpi.run import train
 from conftest import TINY, compose_config, make_loss
-from train import train
 
 NC, N = 3, 8
 

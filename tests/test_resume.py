@@ -13,8 +13,8 @@ from tensordict import TensorDict
 
 from cbdpi.checkpoint import latest_checkpoint, rewind_csv_logs, save_checkpoint
 from cbdpi.env_state import EpisodeReplay
+from cbdpi.run import EXIT_STOPPED, train
 from conftest import compose_config, run_train, train_command, train_env
-from train import EXIT_STOPPED, train
 
 pytestmark = pytest.mark.slow  # full runs, killed and resumed
 

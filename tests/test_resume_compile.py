@@ -2,8 +2,8 @@
 
 import pytest
 
+from cbdpi.run import train
 from conftest import TINY, compose_config
-from train import train
 
 
 @pytest.mark.slow

@@ -10,9 +10,9 @@ from omegaconf import OmegaConf
 from cbdpi.builders import make_env, resolve_device
 from cbdpi.env_state import env_state, restore_env
 from cbdpi.errors import ConfigError
+from cbdpi.run import train
 from conftest import TINY as TINY_RUN
 from conftest import compose_config, run_train
-from train import train
 
 pytestmark = pytest.mark.slow  # launchers, collector processes, batched envs
 

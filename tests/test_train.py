@@ -11,8 +11,8 @@ from omegaconf import OmegaConf
 from cbdpi.builders import check_action_spec, compile_available
 from cbdpi.checkpoint import latest_checkpoint
 from cbdpi.errors import ConfigError
+from cbdpi.run import EXIT_STOPPED, StopRequest
 from conftest import ROOT, TINY, compose_config, run_train, train_command, train_env
-from train import EXIT_STOPPED, StopRequest
 
 pytestmark = pytest.mark.slow  # train.py end to end, in subprocesses
 
