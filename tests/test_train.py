@@ -4,6 +4,7 @@ import json
 import os
 import re
 import subprocess
+import sys
 
 import pytest
 from omegaconf import OmegaConf
@@ -175,3 +176,30 @@ def test_help_describes_the_main_settings(tmp_path):
     assert result.returncode == 0
     for setting in ("critics=16", "precision=fp32|bf16", "resume=RUN_DIR", "algo: cbdpi, sac"):
         assert setting in result.stdout, setting
+
+
+def test_help_is_answered_without_loading_torch(tmp_path):
+    """train.py imports torch and TorchRL only to train: --help and --cfg answer in a second."""
+    script = (
+        "import runpy, sys\n"
+        "sys.argv = ['train.py', *sys.argv[1:]]\n"
+        "try:\n"
+        f"    runpy.run_path({str(ROOT / 'train.py')!r}, run_name='__main__')\n"
+        "finally:  # Hydra ends --help with sys.exit\n"
+        "    print('torch loaded' if 'torch' in sys.modules else 'no torch')\n"
+    )
+    for args in (["--help"], ["--cfg", "job", "critics=3"]):
+        result = subprocess.run(
+            [sys.executable, "-c", script, *args],
+            cwd=tmp_path,
+            env=train_env(),
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert result.returncode == 0 and result.stdout.strip().splitlines()[-1] == "no torch", (
+            args,
+            result.stdout[-2000:],
+            result.stderr[-2000:],
+        )
+    assert "critics: 3" in result.stdout
