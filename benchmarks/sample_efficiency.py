@@ -37,9 +37,9 @@ sys.path.insert(0, str(ROOT))
 
 from cbdpi import plot  # noqa: E402
 from cbdpi.builders import usable_cores  # noqa: E402
-from cbdpi.checkpoint import CHECKPOINT_DIR, LOCK_FILE, checkpoint_frames, running_pid  # noqa: E402
 from cbdpi.errors import ConfigError, first_line  # noqa: E402
 from cbdpi.run import EXIT_STOPPED  # noqa: E402
+from cbdpi.run_dir import CHECKPOINT_DIR, LOCK_FILE, checkpoint_frames, running_pid  # noqa: E402
 from cbdpi.validation import RESUME_OVERRIDES, compose_checked, validate_config  # noqa: E402
 
 

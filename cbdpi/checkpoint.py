@@ -23,30 +23,21 @@ earlier layout (a ``replay_buffer/`` folder written by ``ReplayBuffer.dumps``) s
 
 from __future__ import annotations
 
-import contextlib
 import os
 import random
 import shutil
-import time
 
 import numpy as np
 import torch
 from tensordict import TensorDict
 
 from cbdpi.errors import ConfigError, first_line
+from cbdpi.run_dir import CHECKPOINT_DIR, LATEST, latest_checkpoint, no_checkpoint_error
 
-try:
-    import fcntl
-except ImportError:  # not POSIX: runs are not locked
-    fcntl = None
-
-CHECKPOINT_DIR = "checkpoints"
-LATEST = "LATEST"
 STATE_FILE = "state.pt"
 BUFFER_ROWS_DIR = "replay_rows"
 BUFFER_STATE = "replay_buffer"  # its key in state.pt
 LEGACY_BUFFER_DIR = "replay_buffer"  # ReplayBuffer.dumps, the layout before replay_rows/
-LOCK_FILE = "run.lock"  # held (flock) by the process training the run; holds its pid
 
 
 def rng_state() -> dict:
@@ -138,121 +129,6 @@ def _fsync_tree(folder: str) -> None:
         for file in files:
             with open(os.path.join(dirpath, file), "rb") as f:
                 os.fsync(f.fileno())
-
-
-def latest_checkpoint(run_dir: str) -> str | None:
-    """The folder of the newest complete checkpoint of a run, or None."""
-    pointer = os.path.join(run_dir, CHECKPOINT_DIR, LATEST)
-    if not os.path.isfile(pointer):
-        return None
-    with open(pointer) as f:
-        folder = os.path.join(run_dir, CHECKPOINT_DIR, f.read().strip())
-    return folder if os.path.isdir(folder) else None
-
-
-@contextlib.contextmanager
-def run_lock(run_dir: str, setting: str):
-    """Hold the run directory's lock while a process trains it: a second process resuming (or
-    starting) the same run would write the same checkpoints, buffer and logs. The kernel releases
-    the lock when the process dies, so a killed run leaves nothing to clean up. A ``ConfigError``
-    naming ``setting`` where another process holds it."""
-    if fcntl is None:
-        yield
-        return
-    os.makedirs(run_dir, exist_ok=True)
-    fd = os.open(os.path.join(run_dir, LOCK_FILE), os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        for attempt in range(20):  # a check of running_pid holds a shared lock for an instant
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                break
-            except BlockingIOError:
-                if attempt == 19:
-                    raise in_flight_error(run_dir, setting, _read_pid(fd)) from None
-                time.sleep(0.05)
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
-        yield
-    finally:
-        os.close(fd)  # releases the lock
-
-
-def running_pid(run_dir: str) -> int | None:
-    """The pid of the process training the run in ``run_dir`` now (0 where it is unknown), or
-    None where none is."""
-    path = os.path.join(run_dir, LOCK_FILE)
-    if fcntl is None or not os.path.isfile(path):
-        return None
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
-        return None
-    except BlockingIOError:
-        return _read_pid(fd)
-    finally:
-        os.close(fd)
-
-
-def _read_pid(fd: int) -> int:
-    text = os.pread(fd, 32, 0).decode(errors="replace").strip()
-    return int(text) if text.isdigit() else 0
-
-
-def in_flight_error(run_dir: str, setting: str, pid: int) -> ConfigError:
-    who = f"process {pid}" if pid else "another process"
-    return ConfigError(f"{setting}: {who} is training the run in {run_dir} now; stop it first")
-
-
-def check_not_in_flight(run_dir: str, setting: str) -> None:
-    pid = running_pid(run_dir)
-    if pid is not None:
-        raise in_flight_error(run_dir, setting, pid)
-
-
-def check_fresh_run_dir(run_dir: str) -> None:
-    """A new run must not start in the directory of another: its logs would be appended to that
-    run's and its checkpoints mixed with them."""
-    setting = f"hydra.run.dir={run_dir!r}"
-    check_not_in_flight(run_dir, setting)
-    if latest_checkpoint(run_dir) is not None:
-        frames = checkpoint_frames(run_dir)
-        at = f" at {frames} frames" if frames is not None else ""
-        raise ConfigError(
-            f"{setting}: a run with a checkpoint{at} is there; continue it with resume={run_dir}, "
-            "or give the new run another directory"
-        )
-
-
-def no_checkpoint_error(run_dir: str) -> ConfigError:
-    return ConfigError(f"resume={run_dir!r}: no checkpoint there (expected {CHECKPOINT_DIR}/{LATEST})")
-
-
-def finished_error(run_dir: str, frames: int, total_frames: int) -> ConfigError:
-    return ConfigError(
-        f"resume={run_dir!r}: this run already finished ({frames} of {total_frames} frames); "
-        "pass collector.total_frames=<more> to extend it"
-    )
-
-
-def checkpoint_frames(run_dir: str) -> int | None:
-    """The frame count of a run's newest checkpoint, read from its folder's name (nothing is
-    loaded); None where the run has no checkpoint."""
-    folder = latest_checkpoint(run_dir)
-    if folder is None:
-        return None
-    frames = os.path.basename(folder).split("_")[0]
-    return int(frames) if frames.isdigit() else None
-
-
-def check_resumable(run_dir: str, total_frames: int) -> None:
-    """What resuming needs that is cheap to check before anything is built: a checkpoint and
-    frames left to run."""
-    if latest_checkpoint(run_dir) is None:
-        raise no_checkpoint_error(run_dir)
-    check_not_in_flight(run_dir, f"resume={run_dir!r}")
-    frames = checkpoint_frames(run_dir)
-    if frames is not None and frames >= total_frames:
-        raise finished_error(run_dir, frames, total_frames)
 
 
 def load_checkpoint(run_dir: str, replay_buffer=None, setting: str | None = None) -> dict:

@@ -19,6 +19,8 @@ from hydra.core.config_store import ConfigStore
 from hydra.experimental.callback import Callback
 from omegaconf import MISSING, DictConfig
 
+from cbdpi.run_dir import LOCK_FILE
+
 
 @dataclass
 class EnvConfig:
@@ -208,8 +210,6 @@ def discard_new_directories(run_dir: str, log_name: str) -> None:
     if not all(_holds_only(path, HYDRA_FILES) for path in subdirs):
         return
     if run_dir in _created:
-        from cbdpi.checkpoint import LOCK_FILE  # here, not at the top: this module must not import torch
-
         created = {log_name, LOCK_FILE} | {os.path.relpath(p, run_dir).split(os.sep)[0] for p in subdirs}
         if _holds_only(run_dir, created):
             _close_file_logs(run_dir)

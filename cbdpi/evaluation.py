@@ -143,8 +143,9 @@ def evaluate_run(run_dir: str, episodes: int | None = None, threads: int | None 
     from omegaconf import OmegaConf
 
     from cbdpi.builders import make_agent, make_env, tune_cpu
-    from cbdpi.checkpoint import latest_checkpoint, load_checkpoint
+    from cbdpi.checkpoint import load_checkpoint
     from cbdpi.errors import ConfigError, first_line
+    from cbdpi.run_dir import latest_checkpoint
 
     config = os.path.join(run_dir, "config.yaml")
     if not os.path.isfile(config):

@@ -34,20 +34,13 @@ from cbdpi.builders import (
     resolve_device,
     tune_cpu,
 )
-from cbdpi.checkpoint import (
-    finished_error,
-    load_checkpoint,
-    rewind_csv_logs,
-    rng_state,
-    run_lock,
-    save_checkpoint,
-    set_rng_state,
-)
+from cbdpi.checkpoint import load_checkpoint, rewind_csv_logs, rng_state, save_checkpoint, set_rng_state
 from cbdpi.env_state import env_state, restore_env
 from cbdpi.errors import NonFiniteLossError
 from cbdpi.evaluation import episode_means, evaluate_run_policy
 from cbdpi.guard import NonFiniteGuard
 from cbdpi.progress import ProgressLog
+from cbdpi.run_dir import finished_error, run_lock
 from cbdpi.validation import validate_config
 
 log = logging.getLogger("cbdpi")

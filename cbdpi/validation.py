@@ -12,8 +12,10 @@ from collections.abc import Mapping
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException, ValidationError
 
+from cbdpi.algo.choices import ACTOR_KINDS, ACTOR_UPDATES, GREEDY_Q, KL_REDUCTIONS, ON_REJECT, PRECISIONS
 from cbdpi.config import Config
 from cbdpi.errors import ConfigError
+from cbdpi.run_dir import check_fresh_run_dir, check_resumable
 
 
 def _require(condition: bool, setting: str, message: str, value) -> None:
@@ -158,12 +160,6 @@ def _validate(cfg: Mapping) -> None:
     for name in ("critic_hidden", "actor_hidden", "vae_hidden"):
         _require_layer_widths(f"network.{name}", cfg.network[name])
     _require(cfg.network.vae_latent >= 1, "network.vae_latent", "must be >= 1", cfg.network.vae_latent)
-    # the allowed values are the ones the modules themselves accept
-    from cbdpi.algo.actor import ACTOR_KINDS, ON_REJECT
-    from cbdpi.algo.loss import GREEDY_Q
-    from cbdpi.algo.updater import ACTOR_UPDATES, PRECISIONS
-    from cbdpi.algo.vae import KL_REDUCTIONS
-
     choices = {
         "loss.greedy_q": (loss.greedy_q, GREEDY_Q),
         "actor.on_reject": (cfg.actor.on_reject, ON_REJECT),
@@ -337,8 +333,6 @@ def compose_checked(compose, config_name: str, overrides: list[str]) -> DictConf
 
 def _check_job(compose, config_name: str, overrides: list[str], single_run: bool = True) -> None:
     from hydra.errors import HydraException
-
-    from cbdpi.checkpoint import check_fresh_run_dir, check_resumable
 
     try:
         cfg = compose_checked(compose, config_name, overrides)

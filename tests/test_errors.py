@@ -8,10 +8,10 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.envs import GymEnv, Transform, TransformedEnv
 
-from cbdpi.checkpoint import CHECKPOINT_DIR, LATEST, latest_checkpoint, run_lock
 from cbdpi.errors import ConfigError, NonFiniteLossError
 from cbdpi.guard import NonFiniteGuard
 from cbdpi.run import train
+from cbdpi.run_dir import CHECKPOINT_DIR, LATEST, latest_checkpoint, run_lock
 from cbdpi.validation import check_command_line, compose_checked, resume_config, validate_config
 from conftest import ROOT, compose_config, run_train
 from conftest import TINY as TINY_RUN

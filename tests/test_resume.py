@@ -11,9 +11,10 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from cbdpi.checkpoint import latest_checkpoint, rewind_csv_logs, save_checkpoint
+from cbdpi.checkpoint import rewind_csv_logs, save_checkpoint
 from cbdpi.env_state import EpisodeReplay
 from cbdpi.run import EXIT_STOPPED, train
+from cbdpi.run_dir import latest_checkpoint
 from conftest import compose_config, run_train, train_command, train_env
 
 pytestmark = pytest.mark.slow  # full runs, killed and resumed

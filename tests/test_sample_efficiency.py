@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 from cbdpi.builders import usable_cores
-from cbdpi.checkpoint import checkpoint_frames, run_lock, save_checkpoint
+from cbdpi.checkpoint import save_checkpoint
+from cbdpi.run_dir import checkpoint_frames, run_lock
 from conftest import ROOT, TINY, load_benchmark, train_env
 
 sample_efficiency = load_benchmark("sample_efficiency")

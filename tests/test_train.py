@@ -10,9 +10,9 @@ import pytest
 from omegaconf import OmegaConf
 
 from cbdpi.builders import check_action_spec, compile_available
-from cbdpi.checkpoint import latest_checkpoint
 from cbdpi.errors import ConfigError
 from cbdpi.run import EXIT_STOPPED, StopRequest
+from cbdpi.run_dir import latest_checkpoint
 from conftest import ROOT, TINY, compose_config, run_train, train_command, train_env
 
 pytestmark = pytest.mark.slow  # train.py end to end, in subprocesses
@@ -178,17 +178,25 @@ def test_help_describes_the_main_settings(tmp_path):
         assert setting in result.stdout, setting
 
 
-def test_help_is_answered_without_loading_torch(tmp_path):
-    """train.py imports torch and TorchRL only to train: --help and --cfg answer in a second."""
+def test_help_and_bad_values_are_answered_without_loading_torch(tmp_path):
+    """train.py imports torch and TorchRL only to train: --help, --cfg and a rejected value
+    (checked against the schema, the ranges and the run directory) answer in about a second."""
     script = (
         "import runpy, sys\n"
         "sys.argv = ['train.py', *sys.argv[1:]]\n"
         "try:\n"
         f"    runpy.run_path({str(ROOT / 'train.py')!r}, run_name='__main__')\n"
-        "finally:  # Hydra ends --help with sys.exit\n"
+        "finally:  # Hydra ends --help with sys.exit, train.py a rejected value\n"
         "    print('torch loaded' if 'torch' in sys.modules else 'no torch')\n"
     )
-    for args in (["--help"], ["--cfg", "job", "critics=3"]):
+    cases = [
+        (["--help"], 0, "Main settings"),
+        (["--cfg", "job", "critics=3"], 0, "critics: 3"),
+        (["critics=0"], 2, "cbdpi: error: critics=0: needs at least 1 critic"),
+        (["compile=no"], 2, "cbdpi: error: compile='no': must be true or false"),
+        ([f"resume={tmp_path}"], 2, "holds no cbdpi run"),
+    ]
+    for args, status, says in cases:
         result = subprocess.run(
             [sys.executable, "-c", script, *args],
             cwd=tmp_path,
@@ -197,9 +205,5 @@ def test_help_is_answered_without_loading_torch(tmp_path):
             text=True,
             timeout=120,
         )
-        assert result.returncode == 0 and result.stdout.strip().splitlines()[-1] == "no torch", (
-            args,
-            result.stdout[-2000:],
-            result.stderr[-2000:],
-        )
-    assert "critics: 3" in result.stdout
+        assert result.returncode == status and says in result.stdout + result.stderr, (args, result.stderr[-2000:])
+        assert result.stdout.strip().splitlines()[-1] == "no torch", args

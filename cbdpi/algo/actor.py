@@ -18,9 +18,8 @@ from torchrl.data import Composite
 from torchrl.envs.utils import ExplorationType, exploration_type
 
 from cbdpi.algo.box import ActionBox
+from cbdpi.algo.choices import ON_REJECT
 from cbdpi.algo.stacked import StackedStateInputMLP
-
-ON_REJECT = ("proportional", "best", "uniform")
 
 # Acting evaluates pi on every (observation, candidate) pair, and the eager network materialises
 # [observations, candidates, hidden] activations (three at once): 4 GB per 1000 observations at
@@ -144,9 +143,6 @@ class DiscriminatorActor(TensorDictModuleBase):
         action = self.select(obs.reshape(-1, obs.shape[-1]).float(), deterministic)
         tensordict.set(self.out_keys[0], action.reshape(*batch_shape, *self.action_shape))
         return tensordict
-
-
-ACTOR_KINDS = ("discriminator", "vae")
 
 
 class VAEActor(TensorDictModuleBase):

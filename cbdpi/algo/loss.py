@@ -25,10 +25,9 @@ from torchrl.objectives import LossModule
 from cbdpi.algo.actor import DiscriminatorNetwork
 from cbdpi.algo.box import ActionBox
 from cbdpi.algo.candidates import CandidateEvaluator
+from cbdpi.algo.choices import GREEDY_Q
 from cbdpi.algo.critics import CriticEnsemble, StackedQNetwork
 from cbdpi.algo.vae import ConditionalVAE
-
-GREEDY_Q = ("min", "q_a")
 
 
 def critic_mse(q_a: StackedQNetwork, obs, actions, targets) -> torch.Tensor:

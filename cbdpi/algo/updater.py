@@ -25,13 +25,11 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torch.profiler import record_function
 
+from cbdpi.algo.choices import ACTOR_UPDATES, PRECISIONS
 from cbdpi.algo.fit import make_fit
 from cbdpi.algo.loss import CBDPILoss, actor_mse, critic_mse, draw_noise, vae_elbo_loss
 from cbdpi.algo.vae import ConditionalVAE
 from cbdpi.errors import NonFiniteLossError
-
-ACTOR_UPDATES = ("sequential", "batched")
-PRECISIONS = ("fp32", "bf16")
 
 
 class CBDPIUpdater:

@@ -12,11 +12,11 @@ import torch
 from torch import nn
 
 from cbdpi.algo.box import ActionBox
+from cbdpi.algo.choices import KL_REDUCTIONS
 from cbdpi.algo.stacked import StackedStateInputMLP
 
 # Clamp of log sigma^2, as BCQ clamps log sigma to [-4, 15]: keeps exp() finite early on.
 LOG_VAR_MIN, LOG_VAR_MAX = -8.0, 30.0
-KL_REDUCTIONS = ("mean", "sum")
 
 
 class ConditionalVAE(nn.Module):
