@@ -32,10 +32,11 @@ from torchrl.data import Bounded
 
 from cbdpi.algo.actor import DiscriminatorActor, DiscriminatorNetwork
 from cbdpi.algo.box import ActionBox
+from cbdpi.algo.choices import PRECISIONS
 from cbdpi.algo.critics import CriticEnsemble
 from cbdpi.algo.loss import CBDPILoss, draw_noise
 from cbdpi.algo.reference import reference_update
-from cbdpi.algo.updater import PRECISIONS, CBDPIUpdater
+from cbdpi.algo.updater import CBDPIUpdater
 from cbdpi.algo.vae import ConditionalVAE
 from cbdpi.builders import bf16_supported, resolve_precision, tune_malloc
 

@@ -19,6 +19,9 @@ storage: 77 MB for 5k Pendulum frames in a 1M buffer). A buffer that has wrapped
 all its rows are written, and the writer's cursor says where the next one goes. Checkpoints in the
 earlier layout (a ``replay_buffer/`` folder written by ``ReplayBuffer.dumps``) still load, through
 ``ReplayBuffer.loads``.
+
+The names of this layout, the reading of ``LATEST`` and the run's lock live in ``cbdpi.run_dir``,
+which needs no torch.
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ except ImportError:  # not POSIX: runs are not locked
     fcntl = None
 
 CHECKPOINT_DIR = "checkpoints"
-LATEST = "LATEST"  # the name of the newest complete checkpoint (cbdpi.checkpoint's layout)
+LATEST = "LATEST"  # the file naming the newest complete checkpoint (cbdpi.checkpoint's layout)
 LOCK_FILE = "run.lock"  # held (flock) by the process training the run; holds its pid
 
 

@@ -51,7 +51,7 @@ def _seed():
 
 # ------------------------------------------------------------------ train.py, end to end
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))  # `from train import train` in the tests
+sys.path.insert(0, str(ROOT))  # `from train import CONFIG_DIR` in the tests
 
 
 def load_benchmark(name: str):
