@@ -1,0 +1,7 @@
+- env=BipedalWalker-v3
+- algo=sac
+- seed=3
+- eval.interval=5000
+- checkpoint.interval=10000
+- collector.total_frames=50000
+- threads=1
