@@ -93,6 +93,14 @@ GRIDS = {
             (*BIPEDAL_SCHEDULE, "checkpoint.interval=5000"),
         ),
     ],
+    # the strongest peers with rl-baselines3-zoo's tuned BipedalWalker settings (conf/algo_env/)
+    "peers-bipedal": [
+        Cell("BipedalWalker-v3", algo, (), (*BIPEDAL_SCHEDULE, "checkpoint.interval=10000"))
+        for algo in ("tqc", "sac_zoo", "td3", "crossq")
+    ],
+    "peers-pendulum": [
+        Cell("Pendulum-v1", algo, (), ("collector.total_frames=20000",)) for algo in ("sac_zoo", "tqc", "td3", "crossq")
+    ],
 }
 THRESHOLDS = {"Pendulum-v1": -200.0, "MountainCarContinuous-v0": 90.0}
 # smoothed training return: "stops being very bad" (-100: no longer falling at once), 0, "walks" (100)

@@ -40,7 +40,7 @@ from cbdpi.algo.critics import CriticEnsemble
 from cbdpi.algo.loss import CBDPILoss
 from cbdpi.algo.updater import CBDPIUpdater
 from cbdpi.algo.vae import ConditionalVAE
-from cbdpi.baselines.sac import make_sac_agent, make_sac_updater
+from cbdpi.baselines import BASELINES
 from cbdpi.env_state import EpisodeReplay, NewWorldPerEpisode, carries_state_across_episodes
 from cbdpi.errors import ConfigError, first_line
 
@@ -249,10 +249,11 @@ def resolve_precision(name: str, device: torch.device | str = "cpu") -> str:
 def make_agent(cfg, env: EnvBase, device: torch.device | str = "cpu") -> tuple[DiscriminatorActor, CBDPILoss]:
     """The acting policy and the loss module (critics, shared VAE), sized from the env's specs.
 
-    ``algo=sac`` swaps in the Soft Actor-Critic baseline (``cbdpi.baselines.sac``); the rest of the
-    pipeline (env, collector, buffer, logging, evaluation, checkpoints) is the same."""
-    if cfg.algo == "sac":
-        return make_sac_agent(cfg, env, device)
+    ``algo=sac``, ``sac_zoo``, ``tqc``, ``td3`` or ``crossq`` swaps in that baseline
+    (``cbdpi.baselines``); the rest of the pipeline (env, collector, buffer, logging, evaluation,
+    checkpoints) is the same."""
+    if cfg.algo in BASELINES:
+        return BASELINES[cfg.algo][0](cfg, env, device)
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_spec = env.action_spec_unbatched  # one env's action (batched envs add dims)
     box = ActionBox(action_spec.space.low, action_spec.space.high)
@@ -296,10 +297,10 @@ def make_agent(cfg, env: EnvBase, device: torch.device | str = "cpu") -> tuple[D
 
 
 def make_updater(cfg, loss):
-    """``CBDPIUpdater`` (Algorithm 1) or, for ``algo=sac``, ``SACUpdater``: ``sample(buffer)`` and
-    ``update(batch) -> metrics`` either way."""
-    if cfg.algo == "sac":
-        return make_sac_updater(cfg, loss)
+    """``CBDPIUpdater`` (Algorithm 1) or a baseline's ``ActorCriticUpdater``: ``sample(buffer)``
+    and ``update(batch) -> metrics`` either way."""
+    if cfg.algo in BASELINES:
+        return BASELINES[cfg.algo][1](cfg, loss)
     upd, optim = cfg.schedule, cfg.optim
     return CBDPIUpdater(
         loss,

@@ -141,6 +141,41 @@ class SACConfig:
 
 
 @dataclass
+class TQCConfig(SACConfig):
+    num_quantiles: int = MISSING
+    drop_per_net: int = MISSING  # top quantiles dropped from the pooled target, per critic
+
+
+@dataclass
+class TD3Config:
+    hidden: list[int] = MISSING
+    lr: float = MISSING
+    gamma: float = MISSING
+    tau: float = MISSING
+    num_qvalue_nets: int = MISSING
+    exploration_noise: float = MISSING  # std of the Gaussian added to actions, in half-widths of the box
+    policy_noise: float = MISSING  # target policy smoothing (half-widths)
+    noise_clip: float = MISSING
+    policy_delay: int = MISSING
+
+
+@dataclass
+class CrossQConfig:
+    actor_hidden: list[int] = MISSING
+    critic_hidden: list[int] = MISSING
+    lr: float = MISSING
+    adam_betas: list[float] = MISSING
+    gamma: float = MISSING
+    init_alpha: float = MISSING
+    target_entropy: Any = MISSING
+    num_qvalue_nets: int = MISSING
+    policy_delay: int = MISSING
+    scale_lb: float = MISSING
+    renorm_momentum: float = MISSING
+    renorm_warmup: int = MISSING  # training passes of a layer before batch renormalisation starts
+
+
+@dataclass
 class Config:
     algo: str = MISSING  # set by the algo group (conf/algo/)
     critics: int = MISSING
@@ -162,7 +197,11 @@ class Config:
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
-    sac: SACConfig = field(default_factory=SACConfig)  # used by algo=sac only
+    # each baseline's section, set by its file in conf/algo/ (null for the others)
+    sac: SACConfig | None = None
+    tqc: TQCConfig | None = None
+    td3: TD3Config | None = None
+    crossq: CrossQConfig | None = None
 
 
 ConfigStore.instance().store(name="base_config", node=Config)

@@ -24,6 +24,7 @@ from tensordict import TensorDictBase
 from tqdm import tqdm
 from tqdm.contrib.logging import logging_redirect_tqdm
 
+from cbdpi.algo.choices import BASELINE_SECTIONS
 from cbdpi.builders import (
     make_agent,
     make_collector,
@@ -135,7 +136,7 @@ class Run:
         if saved is not None:
             set_rng_state(saved["rng"])  # last: building everything above drew random numbers
         OmegaConf.save(cfg, os.path.join(run_dir, "config.yaml"), resolve=True)
-        self.compiled = bool(getattr(self.loss, "compiled", False))
+        self.compiled = bool(getattr(self.loss, "compiled", getattr(self.updater, "compiled", False)))
         self.guard, self.stop = NonFiniteGuard(), StopRequest()
         self.saved_at_frame = None  # the frame of the newest checkpoint this process wrote
         self.interrupted = False
@@ -149,7 +150,9 @@ class Run:
             run_dir,
             cfg.env.name,
             cfg.algo,
-            f"{cfg.sac.num_qvalue_nets} Q-networks" if cfg.algo == "sac" else f"{cfg.critics} critics",
+            f"{cfg.critics} critics"
+            if cfg.algo == "cbdpi"
+            else f"{cfg[BASELINE_SECTIONS[cfg.algo]].num_qvalue_nets} Q-networks",
             self.device,
             cfg.precision,
             "on" if self.compiled else "off",
@@ -230,10 +233,11 @@ class Run:
         learning = frames >= cfg.collector.init_random_frames and len(self.replay_buffer) >= updater.batch_size
         if learning:
             self.lines.first_update_starts(frames, self.compiled)
+            # the state before this batch's updates is what a NaN in any of them falls back to
+            self.guard.remember(self.learning_state())
             for _ in range(cfg.schedule.updates_per_batch):
-                self.guard.remember(self.learning_state())
                 self.update_metrics = updater.update(updater.sample(self.replay_buffer))
-                self.guard.check(self.loss, updater.num_updates)
+            self.guard.check(self.loss, updater.num_updates)
             self.lines.first_update_ends()
             if cfg.collector.num_collectors > 1:
                 self.collector.update_policy_weights_()

@@ -12,7 +12,16 @@ from collections.abc import Mapping
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException, ValidationError
 
-from cbdpi.algo.choices import ACTOR_KINDS, ACTOR_UPDATES, GREEDY_Q, KL_REDUCTIONS, ON_REJECT, PRECISIONS
+from cbdpi.algo.choices import (
+    ACTOR_KINDS,
+    ACTOR_UPDATES,
+    ALGOS,
+    BASELINE_SECTIONS,
+    GREEDY_Q,
+    KL_REDUCTIONS,
+    ON_REJECT,
+    PRECISIONS,
+)
 from cbdpi.config import Config
 from cbdpi.errors import ConfigError
 from cbdpi.run_dir import check_fresh_run_dir, check_resumable
@@ -184,23 +193,11 @@ def _validate(cfg: Mapping) -> None:
     _require(cfg.logger.backend in backends, "logger.backend", f"must be one of {backends}", cfg.logger.backend)
     _require(cfg.eval.interval >= 0, "eval.interval", "must be >= 0 (0 disables evaluation)", cfg.eval.interval)
     _require(cfg.eval.episodes >= 1, "eval.episodes", "must be >= 1", cfg.eval.episodes)
-    algos = ("cbdpi", "sac")
-    _require(cfg.algo in algos, "algo", f"must be one of {algos} (the config group algo=...)", cfg.algo)
-    sac = cfg.sac
-    _require(sac.lr > 0, "sac.lr", "must be > 0", sac.lr)
-    _require(0 < sac.tau <= 1, "sac.tau", "must be in (0, 1]", sac.tau)
-    _require(0 <= sac.gamma <= 1, "sac.gamma", "must be in [0, 1]", sac.gamma)
-    _require(sac.init_alpha > 0, "sac.init_alpha", "must be > 0", sac.init_alpha)
-    _require(sac.num_qvalue_nets >= 1, "sac.num_qvalue_nets", "must be >= 1", sac.num_qvalue_nets)
-    _require(sac.scale_lb > 0, "sac.scale_lb", "must be > 0", sac.scale_lb)
-    entropy = sac.target_entropy
-    _require(
-        entropy == "auto" or (isinstance(entropy, int | float) and not isinstance(entropy, bool)),
-        "sac.target_entropy",
-        'must be "auto" or a number',
-        entropy,
-    )
-    _require_layer_widths("sac.hidden", sac.hidden)
+    _require(cfg.algo in ALGOS, "algo", f"must be one of {ALGOS} (the config group algo=...)", cfg.algo)
+    if cfg.algo in BASELINE_SECTIONS:
+        name = BASELINE_SECTIONS[cfg.algo]
+        _require(cfg[name] is not None, name, f"must be set for algo={cfg.algo} (conf/algo/{cfg.algo}.yaml)", None)
+        _validate_baseline(name, cfg[name])
     env, num_envs = cfg.env, cfg.env.num_envs
     _require(num_envs >= 1, "env.num_envs", "must be >= 1", num_envs)
     steps = env.max_episode_steps
@@ -219,6 +216,55 @@ def _validate(cfg: Mapping) -> None:
     _require(
         world == "auto" or isinstance(world, bool), "env.new_world_per_episode", "must be auto, true or false", world
     )
+
+
+def _validate_baseline(name: str, section) -> None:
+    """The ranges of a baseline's section (``sac``, ``tqc``, ``td3``, ``crossq``)."""
+    keys = set(section.keys())
+    _require(section.lr > 0, f"{name}.lr", "must be > 0", section.lr)
+    _require(0 <= section.gamma <= 1, f"{name}.gamma", "must be in [0, 1]", section.gamma)
+    _require(section.num_qvalue_nets >= 1, f"{name}.num_qvalue_nets", "must be >= 1", section.num_qvalue_nets)
+    if "tau" in keys:
+        _require(0 < section.tau <= 1, f"{name}.tau", "must be in (0, 1]", section.tau)
+    for width in ("hidden", "actor_hidden", "critic_hidden"):
+        if width in keys:
+            _require_layer_widths(f"{name}.{width}", section[width])
+    if "init_alpha" in keys:
+        _require(section.init_alpha > 0, f"{name}.init_alpha", "must be > 0", section.init_alpha)
+        _require(section.scale_lb > 0, f"{name}.scale_lb", "must be > 0", section.scale_lb)
+        entropy = section.target_entropy
+        _require(
+            entropy == "auto" or (isinstance(entropy, int | float) and not isinstance(entropy, bool)),
+            f"{name}.target_entropy",
+            'must be "auto" or a number',
+            entropy,
+        )
+    if "policy_delay" in keys:
+        _require(section.policy_delay >= 1, f"{name}.policy_delay", "must be >= 1", section.policy_delay)
+    if name == "tqc":
+        _require(section.num_quantiles >= 1, "tqc.num_quantiles", "must be >= 1", section.num_quantiles)
+        dropped = section.drop_per_net
+        _require(
+            0 <= dropped < section.num_quantiles,
+            "tqc.drop_per_net",
+            f"must be in [0, tqc.num_quantiles={section.num_quantiles}): some quantiles must stay in the target",
+            dropped,
+        )
+    if name == "td3":
+        for noise in ("exploration_noise", "policy_noise", "noise_clip"):
+            _require(section[noise] >= 0, f"td3.{noise}", "must be >= 0", section[noise])
+    if name == "crossq":
+        betas = list(section.adam_betas)
+        _require(
+            len(betas) == 2 and all(0 <= b < 1 for b in betas),
+            "crossq.adam_betas",
+            "must be two numbers in [0, 1) (Adam's beta1, beta2)",
+            betas,
+        )
+        _require(
+            0 < section.renorm_momentum <= 1, "crossq.renorm_momentum", "must be in (0, 1]", section.renorm_momentum
+        )
+        _require(section.renorm_warmup >= 0, "crossq.renorm_warmup", "must be >= 0", section.renorm_warmup)
 
 
 # Settings a resumed run may change: how long it runs and how it uses the machine. Anything else

@@ -4,7 +4,8 @@ defaults:
   - base_config             # the schema (cbdpi/config.py): every setting's type, checked while composing
   - _self_
   - env: BipedalWalker-v3   # after _self_: an env file overrides the defaults below
-  - algo: cbdpi             # cbdpi | sac (the baseline); last, so it sets its own buffer/batch
+  - algo: cbdpi             # cbdpi | sac | sac_zoo | tqc | td3 | crossq; after env, so a baseline sets its own buffer/batch
+  - optional algo_env: ${algo}_${env}  # conf/algo_env/<algo>_<env>.yaml: a baseline's tuned settings for that env, where published
 
 critics: 16            # Nc, number of critics (4.2: 16)
 seed: 0
@@ -90,16 +91,6 @@ eval:
 checkpoint:
   interval: 50_000       # frames between checkpoints (0: only at the end and on SIGINT/SIGTERM)
 
-sac:                     # the Soft Actor-Critic baseline (algo=sac, cbdpi/baselines/sac.py); cbdpi ignores it
-  hidden: [256, 256]     # actor and each critic: 2 hidden layers of 256 (4.2), ReLU
-  lr: 1.0e-4             # Adam, one per actor / critics / entropy coefficient
-  gamma: 0.99
-  tau: 0.005             # SoftUpdate (Polyak) rate of the target critics
-  init_alpha: 1.0        # initial entropy coefficient, then tuned towards target_entropy
-  target_entropy: auto   # auto: -dim(A); or a number
-  num_qvalue_nets: 2     # clipped double-Q
-  scale_lb: 0.1          # lower bound of the policy std (TorchRL sota-implementations/sac)
-
 hydra:
   callbacks:
     note_new_directories:  # so that a run rejected at start removes the directories Hydra made for it
@@ -119,7 +110,7 @@ hydra:
 
       Main settings (defaults: the paper's BipedalWalker-v3 configuration, section 4.2):
         env=NAME                    an env file of conf/env/ (its hyper-parameters), or env.name=<Gym id>
-        algo=cbdpi|sac              Continuous BDPI, or the Soft Actor-Critic baseline
+        algo=cbdpi|sac|sac_zoo|tqc|td3|crossq   Continuous BDPI, or a baseline (docs/baselines.md)
         critics=16                  number of critics Nc
         seed=0                      seeds the run; evaluations replay the same start states
         collector.total_frames=N    env steps to train for
