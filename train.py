@@ -2,12 +2,17 @@
 
 Hydra's entry point: composes the configuration, checks it, and hands it to ``cbdpi.run.Run``
 (the training loop); the algorithm lives in ``cbdpi/algo/``.
-``python train.py resume=<run dir>`` continues a run from its last checkpoint.
+``python train.py resume=<run dir>`` continues a run from its last checkpoint;
+``resume=auto`` makes the run's own directory decide: start it, continue it from its
+checkpoint, or say it finished (exit 0), which is what lets a multirun continue where it stopped.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
+import shutil
 import sys
 
 import hydra
@@ -15,16 +20,27 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from cbdpi.config import discard_new_directories
+from cbdpi.config import discard_new_directories, discard_resume_subdir
 from cbdpi.errors import ConfigError, NonFiniteLossError
-from cbdpi.validation import check_command_line, resume_config
+from cbdpi.run_dir import RunFinished
+from cbdpi.validation import auto_resume_config, check_command_line, resume_config
 
 # hydra.run.dir of a resumed run is the run's own directory (conf/config.yaml), and Hydra's
-# bookkeeping of the resume goes to .hydra/resume-<time>, so the original .hydra/ stays intact.
-OmegaConf.register_new_resolver("run_dir", lambda resume, fresh: fresh if resume is None else resume, replace=True)
+# bookkeeping of the resume goes to .hydra/resume-<time>, so the original .hydra/ stays intact;
+# with resume=auto, the directory Hydra gives the run (hydra.run.dir, or the sweep's job directory).
 OmegaConf.register_new_resolver(
-    "hydra_subdir", lambda resume, now: ".hydra" if resume is None else f".hydra/resume-{now}", replace=True
+    "run_dir", lambda resume, fresh: fresh if resume in (None, "auto") else resume, replace=True
 )
+
+
+def _hydra_subdir(resume, now, output_dir) -> str:
+    started = resume == "auto" and os.path.isfile(os.path.join(str(output_dir), ".hydra", "config.yaml"))
+    return ".hydra" if resume is None or (resume == "auto" and not started) else f".hydra/resume-{now}"
+
+
+OmegaConf.register_new_resolver("hydra_subdir", _hydra_subdir, replace=True)
+# a short name for a set of overrides (an Optuna trial's directory)
+OmegaConf.register_new_resolver("digest", lambda text: hashlib.sha1(str(text).encode()).hexdigest()[:12], replace=True)
 
 CONFIG_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "conf")
 
@@ -34,31 +50,53 @@ def main(cfg: DictConfig) -> float:
     from cbdpi.run import EXIT_STOPPED, train  # torch and TorchRL load here, after the command line's check
 
     hydra_cfg = HydraConfig.get()
-    resuming = cfg.resume is not None
+    resuming = cfg.resume not in (None, "auto")
     try:
         if resuming:
             run_dir = os.path.abspath(cfg.resume)
             cfg = resume_config(cfg, run_dir, hydra_cfg.overrides.task)
         else:
             run_dir = hydra_cfg.runtime.output_dir
+            if cfg.resume == "auto":
+                try:
+                    cfg, resuming = auto_resume_config(cfg, run_dir)
+                except RunFinished as done:
+                    discard_resume_subdir(run_dir, hydra_cfg.output_subdir)  # leave it as it was
+                    print(f"cbdpi: {done}", file=sys.stderr)
+                    return _saved_objective(run_dir)
+                stale = os.path.join(run_dir, str(cfg.logger.exp_name))
+                if not resuming and os.path.isdir(stale):  # logs of an attempt that saved no checkpoint
+                    print(
+                        f"cbdpi: warning: {run_dir} held a run without a checkpoint; starting it again", file=sys.stderr
+                    )
+                    shutil.rmtree(stale)
             if hydra_cfg.mode == RunMode.MULTIRUN and cfg.logger.wandb.group is None:
                 cfg.logger.wandb.group = hydra_cfg.sweep.dir  # jobs of one sweep, grouped in wandb
         summary = train(cfg, run_dir, resume=resuming)
     except (ConfigError, NonFiniteLossError) as err:
         if isinstance(err, ConfigError):  # found while building (the env, memory): leave no directory
             discard_new_directories(hydra_cfg.runtime.output_dir, f"{hydra_cfg.job.name}.log")
+            discard_resume_subdir(hydra_cfg.runtime.output_dir, hydra_cfg.output_subdir)
         print(f"cbdpi: error: {err}", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:
         sys.exit(130)
     if summary["interrupted"]:
         sys.exit(EXIT_STOPPED)
-    return summary["last_eval_return"]  # the value a Hydra sweeper would optimise
+    return summary["objective"]  # what a Hydra sweeper optimises (cbdpi.run_dir.evaluation_objective)
+
+
+def _saved_objective(run_dir: str) -> float | None:
+    path = os.path.join(run_dir, "summary.json")
+    return json.load(open(path)).get("objective") if os.path.isfile(path) else None
 
 
 if __name__ == "__main__":
     try:  # what can be checked without building anything, before Hydra creates a directory
         check_command_line(sys.argv[1:], CONFIG_DIR)
+    except RunFinished as done:  # resume=auto on a finished run: nothing to do, nothing touched
+        print(f"cbdpi: {done}", file=sys.stderr)
+        sys.exit(0)
     except ConfigError as err:
         print(f"cbdpi: error: {err}", file=sys.stderr)
         sys.exit(2)

@@ -18,7 +18,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import torch  # noqa: E402
 
 from cbdpi.agent import compose_config  # noqa: E402
-from cbdpi.builders import make_agent, make_env, make_replay_buffer, make_updater, tune_cpu  # noqa: E402
+from cbdpi.builders import make_agent, make_env, make_replay_buffer, make_updater  # noqa: E402
+from cbdpi.machine import tune_cpu  # noqa: E402
 
 
 def step_ms(algo: str, env_name: str, compile: bool, steps: int, overrides=()) -> dict:

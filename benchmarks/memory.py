@@ -189,7 +189,7 @@ def main():
     if args.part is not None:
         import logging
 
-        from cbdpi.builders import tune_malloc
+        from cbdpi.machine import tune_malloc
 
         tune_malloc()
         logging.getLogger("torchrl").setLevel(logging.WARNING)

@@ -2,7 +2,7 @@
 
 Loads the newest checkpoint of a run directory (its configuration, networks, optimisers and
 replay buffer), samples a few batches and times Algorithm 1's update on them, alternately in a
-child process that flushes denormals (``builders.tune_cpu``, the default of every entry point)
+child process that flushes denormals (``cbdpi.machine.tune_cpu``, the default of every entry point)
 and in one that keeps them, so that both start from the same trained state: denormals arise as
 training goes on, and a freshly initialised agent (``update_step.py``) has none. One child per
 mode and round, because OpenMP's worker threads take the flag when they are created. Prints one
@@ -41,8 +41,9 @@ def denormal_counts(state) -> tuple[int, int]:
 def time_updates(run_dir: str, flush: bool, threads: int, updates: int) -> dict:
     from omegaconf import OmegaConf
 
-    from cbdpi.builders import make_agent, make_env, make_replay_buffer, make_updater, tune_cpu, tune_malloc
+    from cbdpi.builders import make_agent, make_env, make_replay_buffer, make_updater
     from cbdpi.checkpoint import load_checkpoint
+    from cbdpi.machine import tune_cpu, tune_malloc
 
     tune_cpu() if flush else tune_malloc()  # before torch's first multi-threaded operation
     torch.set_num_threads(threads)

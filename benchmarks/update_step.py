@@ -38,7 +38,8 @@ from cbdpi.algo.loss import CBDPILoss, draw_noise
 from cbdpi.algo.reference import reference_update
 from cbdpi.algo.updater import CBDPIUpdater
 from cbdpi.algo.vae import ConditionalVAE
-from cbdpi.builders import bf16_supported, resolve_precision, tune_malloc
+from cbdpi.builders import resolve_precision
+from cbdpi.machine import bf16_supported, tune_malloc
 
 
 def build(args, compile, precision="fp32"):

@@ -29,15 +29,18 @@ from tensordict import TensorDict
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 
-from cbdpi.builders import make_agent, make_replay_buffer, make_updater, resolve_device, tune_cpu
+from cbdpi.builders import make_agent, make_replay_buffer, make_updater, resolve_device
+from cbdpi.machine import seed_everything, tune_cpu
+from cbdpi.validation import compose_checked, validate_config
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 
 
 def compose_config(overrides: Sequence[str] = ()) -> DictConfig:
-    """``conf/config.yaml`` composed with ``overrides`` (``train.py``'s syntax), as train.py sees it."""
+    """``conf/config.yaml`` composed with ``overrides`` (``train.py``'s syntax), as train.py sees
+    it: a value of the wrong type is a ``ConfigError`` with train.py's one line."""
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return compose("config", overrides=list(overrides))
+        return compose_checked(compose, "config", list(overrides))
 
 
 @dataclass
@@ -46,8 +49,8 @@ class CBDPIAgent:
 
     cfg: DictConfig
     actor: torch.nn.Module  # the acting policy (observation -> action), any TorchRL collector runs it
-    loss: torch.nn.Module  # CBDPILoss (or SACLoss for algo=sac)
-    updater: object  # CBDPIUpdater (or SACUpdater): sample(buffer), update(batch)
+    loss: torch.nn.Module  # CBDPILoss (or a baseline's TorchRL loss: algo=sac, tqc, td3, crossq, sac_zoo)
+    updater: object  # CBDPIUpdater (or a baseline's ActorCriticUpdater): sample(buffer), update(batch)
     replay_buffer: TensorDictReplayBuffer
 
     def ready(self) -> bool:
@@ -67,7 +70,9 @@ def make_cbdpi(
     (e.g. ``["env=Pendulum-v1", "critics=8"]``; ``env=...`` picks an env file's hyper-parameters,
     the env itself is ``env``). ``device``: default the configuration's (``auto``)."""
     cfg = compose_config(overrides)
+    validate_config(cfg)  # train.py's checks: the same ConfigError, whose message train.py prints
     tune_cpu()
+    seed_everything(cfg.seed, cfg.threads)  # as train.py seeds a run before building it
     actor, loss = make_agent(cfg, env, resolve_device(device or cfg.device))
     updater = make_updater(cfg, loss)
     return CBDPIAgent(cfg, actor, loss, updater, make_replay_buffer(cfg, scratch_dir))

@@ -5,7 +5,6 @@
 
 from __future__ import annotations
 
-import ctypes
 import functools
 import importlib
 import os
@@ -43,63 +42,7 @@ from cbdpi.algo.vae import ConditionalVAE
 from cbdpi.baselines import BASELINES
 from cbdpi.env_state import EpisodeReplay, NewWorldPerEpisode, carries_state_across_episodes
 from cbdpi.errors import ConfigError, first_line
-
-
-def usable_cores() -> int:
-    """The CPUs this process may run on (its affinity: fewer than the machine's under taskset or a
-    container's CPU limit), which jobs sharing the machine divide between them."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-
-
-def tune_cpu() -> None:
-    """The process-wide CPU settings the fast path is measured with: ``tune_malloc`` and flushing
-    denormal floats to zero.
-
-    Denormals (fp32 magnitudes below 1.2e-38) take x86 cores tens of times longer per operation,
-    and training makes them (2473 of the 1.46M values in a 16-critic run's networks and optimiser
-    states at 5k frames; plausibly from saturated sigmoids and underflowing Adam moments). Flushed
-    to zero (FTZ/DAZ), that run's update took 0.68 s instead of 0.82 s on one thread
-    (``benchmarks/trained_update.py``). The values flushed are below anything the algorithm can
-    tell from zero.
-
-    PyTorch sets the flag on the calling thread, and the OpenMP worker threads copy it when they
-    are created, at torch's first multi-threaded operation: call this before that. Where the
-    workers already exist, it says so in one warning line (they keep computing denormals).
-    """
-    tune_malloc()
-    torch.set_flush_denormal(True)
-    probe = torch.full((1 << 20,), 1e-30) * 1e-10  # 1e-40: denormal, split across the threads
-    if bool((probe != 0).any()):
-        print(
-            "cbdpi: warning: denormals are flushed on this thread only (torch's worker threads existed "
-            "already): call cbdpi.builders.tune_cpu() before torch's first multi-threaded operation",
-            file=sys.stderr,
-        )
-
-
-def tune_malloc() -> None:
-    """Keep freed memory in glibc's heap instead of returning it to the OS after every op.
-
-    The update allocates and frees the same large tensors thousands of times per env step; with
-    glibc's defaults each free of a large block is an munmap and each allocation a page-faulting
-    mmap (eager update, 4 critics x 256: ~400k page faults and ~0.75 s of kernel time per update,
-    ~1.9x slower than with this). ``M_MMAP_MAX=0`` serves every block from the heap;
-    ``M_TRIM_THRESHOLD`` keeps at most 1 GiB of free memory at the heap's top and returns the rest
-    to the OS. Both are needed: a fixed trim threshold alone turns off glibc's adaptive mmap
-    threshold, so every block over 128 KiB is mmapped again (20k faults per compiled update instead
-    of 2k), and ``M_MMAP_MAX=0`` alone trims the heap's top at 128 KiB, faulting it back in at
-    the next update. Same as ``MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1073741824``. No-op where
-    glibc is absent.
-    """
-    if not sys.platform.startswith("linux"):
-        return
-    try:
-        libc = ctypes.CDLL("libc.so.6")
-    except OSError:
-        return
-    m_trim_threshold, m_mmap_max = -1, -4  # from glibc's malloc.h
-    libc.mallopt(m_trim_threshold, ctypes.c_int(2**30))  # mallopt takes a C int: at most 2 GiB
-    libc.mallopt(m_mmap_max, 0)
+from cbdpi.machine import bf16_supported, compile_available
 
 
 def _env_constructor(path: str):
@@ -208,29 +151,12 @@ def resolve_device(name: str) -> torch.device:
     return device
 
 
-def compile_available() -> bool:
-    """torch.compile on CPU generates C++: it needs a compiler (CXX, c++, g++ or clang++)."""
-    return bool(os.environ.get("CXX") and shutil.which(os.environ["CXX"])) or any(
-        shutil.which(name) for name in ("c++", "g++", "clang++")
-    )
-
-
 def resolve_compile(cfg) -> bool:
     """``cfg.compile``, falling back to eager (with one warning line) where it cannot work."""
     if cfg.compile and not compile_available():
         print("cbdpi: warning: compile=true needs a C++ compiler and none was found; running eagerly", file=sys.stderr)
         return False
     return bool(cfg.compile)
-
-
-def bf16_supported(device: torch.device) -> bool:
-    """Whether ``device`` has bf16 arithmetic units: AVX512-BF16 or AMX on a CPU, compute
-    capability 8.0+ on a GPU. Elsewhere bf16 is emulated, slower than fp32."""
-    if device.type == "cuda":
-        return torch.cuda.is_bf16_supported(including_emulation=False)
-    cpu = torch.cpu
-    checks = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
-    return any(getattr(cpu, name, lambda: False)() for name in checks)
 
 
 def resolve_precision(name: str, device: torch.device | str = "cpu") -> str:
@@ -333,7 +259,9 @@ def make_collector(cfg, env: EnvBase, actor, frames_done: int = 0, device: torch
         exploration_type=ExplorationType.RANDOM,
     )
     if torch.device(device).type != "cpu":
-        options.update(policy_device=device, env_device="cpu", storing_device="cpu")
+        # the env steps on the host; what the collector stores goes where the buffer lives
+        storing = buffer_device(cfg, device)
+        options.update(policy_device=device, env_device="cpu", storing_device=storing)
     if col.num_collectors == 1:
         return Collector(env, actor, **options)
     env_factory = EnvCreator(functools.partial(make_env, cfg.env, cfg.seed))
@@ -361,17 +289,32 @@ def available_memory() -> int | None:
     return None
 
 
-def make_replay_buffer(cfg, scratch_dir: str | None = None, env: EnvBase | None = None) -> TensorDictReplayBuffer:
+def buffer_device(cfg, device: torch.device | str = "cpu") -> torch.device:
+    """Where the replay buffer's storage lives: ``replay_buffer.device`` (``cpu``, the default;
+    ``auto``: the run's device, so that on a GPU neither storing nor sampling copies a batch
+    between host and device)."""
+    setting = cfg.replay_buffer.get("device", "cpu") or "cpu"
+    return torch.device(device) if setting == "auto" else resolve_device(setting)
+
+
+def make_replay_buffer(
+    cfg, scratch_dir: str | None = None, env: EnvBase | None = None, device: torch.device | str = "cpu"
+) -> TensorDictReplayBuffer:
     """Uniform replay over a lazily allocated storage (memory-mapped under ``scratch_dir`` if
-    ``replay_buffer.memmap``). Given ``env``, first checks that a full buffer fits in the memory
-    (or the disk, for memmap) this machine has: a clear error at start, not an OOM kill hours later."""
+    ``replay_buffer.memmap``; on ``buffer_device(cfg, device)`` otherwise). Given ``env``, first
+    checks that a full buffer fits in the memory (or the disk, for memmap) this machine has: a
+    clear error at start, not an OOM kill hours later. (A buffer on a GPU is checked against the
+    GPU's free memory.)"""
     rb = cfg.replay_buffer
+    storage_device = buffer_device(cfg, device)
     scratch = os.path.join(scratch_dir or ".", "replay_buffer")
     if env is not None:
         need = replay_buffer_bytes(env, rb.capacity)
         if rb.memmap:
             os.makedirs(scratch_dir or ".", exist_ok=True)
             have, what = shutil.disk_usage(scratch_dir or ".").free, "free disk space"
+        elif storage_device.type == "cuda":
+            have, what = torch.cuda.mem_get_info(storage_device)[0], f"free memory on {storage_device}"
         else:
             have, what = available_memory(), "available memory"
         if have is not None and need > 0.8 * have:
@@ -380,7 +323,10 @@ def make_replay_buffer(cfg, scratch_dir: str | None = None, env: EnvBase | None 
                 f"replay_buffer.capacity={rb.capacity}: a full buffer needs {need / 2**30:.1f} GiB "
                 f"and this machine has {have / 2**30:.1f} GiB of {what}; {hint}"
             )
-    storage = LazyMemmapStorage(rb.capacity, scratch_dir=scratch) if rb.memmap else LazyTensorStorage(rb.capacity)
+    if rb.memmap:
+        storage = LazyMemmapStorage(rb.capacity, scratch_dir=scratch)
+    else:
+        storage = LazyTensorStorage(rb.capacity, device=storage_device)
     return TensorDictReplayBuffer(storage=storage)
 
 

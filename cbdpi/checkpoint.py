@@ -16,9 +16,7 @@ complete checkpoint.
 Only the filled rows of the buffer are written, so a checkpoint grows with the data collected, not
 with ``replay_buffer.capacity`` (TorchRL's ``ReplayBuffer.dumps`` writes the whole preallocated
 storage: 77 MB for 5k Pendulum frames in a 1M buffer). A buffer that has wrapped around is full:
-all its rows are written, and the writer's cursor says where the next one goes. Checkpoints in the
-earlier layout (a ``replay_buffer/`` folder written by ``ReplayBuffer.dumps``) still load, through
-``ReplayBuffer.loads``.
+all its rows are written, and the writer's cursor says where the next one goes.
 
 The names of this layout, the reading of ``LATEST`` and the run's lock live in ``cbdpi.run_dir``,
 which needs no torch.
@@ -40,7 +38,6 @@ from cbdpi.run_dir import CHECKPOINT_DIR, LATEST, latest_checkpoint, no_checkpoi
 STATE_FILE = "state.pt"
 BUFFER_ROWS_DIR = "replay_rows"
 BUFFER_STATE = "replay_buffer"  # its key in state.pt
-LEGACY_BUFFER_DIR = "replay_buffer"  # ReplayBuffer.dumps, the layout before replay_rows/
 
 
 def rng_state() -> dict:
@@ -98,8 +95,10 @@ def save_buffer_rows(replay_buffer, folder: str) -> dict:
     rows = len(storage)
     if rows:
         # a slice of the storage: only these rows are copied, straight from RAM or from the live
-        # memory-mapped files to the checkpoint's files
-        storage._storage[:rows].memmap(folder, copy_existing=True)
+        # memory-mapped files to the checkpoint's files (from a GPU buffer, through the host)
+        filled = storage._storage[:rows]
+        filled = filled if filled.device is None or filled.device.type == "cpu" else filled.to("cpu")
+        filled.memmap(folder, copy_existing=True)
     return {**state, "rows": rows, "capacity": storage.max_size}
 
 
@@ -147,8 +146,6 @@ def load_checkpoint(run_dir: str, replay_buffer=None, setting: str | None = None
         buffer_state = state.pop(BUFFER_STATE, None) if isinstance(state, dict) else None
         if replay_buffer is not None and buffer_state is not None:
             load_buffer_rows(replay_buffer, os.path.join(folder, BUFFER_ROWS_DIR), buffer_state)
-        elif replay_buffer is not None and os.path.isdir(os.path.join(folder, LEGACY_BUFFER_DIR)):
-            replay_buffer.loads(os.path.join(folder, LEGACY_BUFFER_DIR))
     except Exception as err:  # truncated zip, bad pickle, missing buffer files: all "corrupt"
         raise ConfigError(f"{setting}: the checkpoint {folder} is unreadable ({first_line(err)})") from None
     if not isinstance(state, dict) or "frames" not in state:

@@ -17,7 +17,7 @@ from typing import Any
 
 from hydra.core.config_store import ConfigStore
 from hydra.experimental.callback import Callback
-from omegaconf import MISSING, DictConfig
+from omegaconf import MISSING, DictConfig, open_dict
 
 from cbdpi.run_dir import LOCK_FILE
 
@@ -47,6 +47,7 @@ class ReplayBufferConfig:
     capacity: int = MISSING
     batch_size: int = MISSING
     memmap: bool = MISSING
+    device: str = "cpu"  # cpu | auto (the run's device) | cuda | cuda:N
 
 
 @dataclass
@@ -234,6 +235,10 @@ class NoteNewDirectories(Callback):
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
         run_dir = str(config.hydra.run.dir)  # resolving caches ${now:}: Hydra then gets the same path
         _note_if_new(run_dir)
+        # output_subdir reads the run's directory (train.py's hydra_subdir resolver), which Hydra
+        # sets a moment later to this same value
+        with open_dict(config.hydra.runtime):
+            config.hydra.runtime.output_dir = os.path.abspath(run_dir)
         if config.hydra.output_subdir is not None:
             _note_if_new(os.path.join(run_dir, str(config.hydra.output_subdir)))
 
@@ -258,6 +263,17 @@ def discard_new_directories(run_dir: str, log_name: str) -> None:
     for path in subdirs:
         shutil.rmtree(path)
         _remove_empty_parents(path, _created[path])
+
+
+def discard_resume_subdir(run_dir: str, output_subdir: str | None) -> None:
+    """Remove the ``.hydra/resume-<time>`` folder Hydra made for a multirun job that continued
+    nothing (a finished run, a rejected configuration): in a multirun, Hydra makes a job's
+    directories before any callback sees them, so ``discard_new_directories`` cannot know them."""
+    if not output_subdir or not os.path.basename(str(output_subdir)).startswith("resume-"):
+        return
+    path = os.path.join(run_dir, str(output_subdir))
+    if _holds_only(path, HYDRA_FILES):
+        shutil.rmtree(path)
 
 
 def _holds_only(path: str, names: set[str]) -> bool:

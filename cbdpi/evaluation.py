@@ -142,9 +142,10 @@ def evaluate_run(run_dir: str, episodes: int | None = None, threads: int | None 
     (when one fell there)."""
     from omegaconf import OmegaConf
 
-    from cbdpi.builders import make_agent, make_env, tune_cpu
+    from cbdpi.builders import make_agent, make_env
     from cbdpi.checkpoint import load_checkpoint
     from cbdpi.errors import ConfigError, first_line
+    from cbdpi.machine import tune_cpu
     from cbdpi.run_dir import latest_checkpoint
 
     config = os.path.join(run_dir, "config.yaml")

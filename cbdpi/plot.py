@@ -48,6 +48,8 @@ IGNORED_OVERRIDES = (
     "logger.",
     "checkpoint.",
     "eval.interval",  # how often a run is measured, not what it learns
+    "resume",
+    "experiment",  # the grid a run belongs to (conf/experiment/): its cells' settings are overrides of their own
 )
 DEFAULT_FRACTIONS = (0.25, 0.5, 0.75, 1.0)
 DEFAULT_TRAIN_WINDOW = 10  # episodes

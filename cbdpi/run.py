@@ -9,7 +9,6 @@ import json
 import logging
 import math
 import os
-import random
 import shutil
 import signal
 import subprocess
@@ -17,8 +16,6 @@ import sys
 import threading
 import time
 
-import numpy as np
-import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from tqdm import tqdm
@@ -33,15 +30,15 @@ from cbdpi.builders import (
     make_replay_buffer,
     make_updater,
     resolve_device,
-    tune_cpu,
 )
 from cbdpi.checkpoint import load_checkpoint, rewind_csv_logs, rng_state, save_checkpoint, set_rng_state
 from cbdpi.env_state import env_state, restore_env
 from cbdpi.errors import NonFiniteLossError
 from cbdpi.evaluation import episode_means, evaluate_run_policy
 from cbdpi.guard import NonFiniteGuard
+from cbdpi.machine import seed_everything, tune_cpu
 from cbdpi.progress import ProgressLog
-from cbdpi.run_dir import finished_error, run_lock
+from cbdpi.run_dir import evaluation_objective, finished_error, run_lock
 from cbdpi.validation import validate_config
 
 log = logging.getLogger("cbdpi")
@@ -113,16 +110,12 @@ class Run:
         validate_config(cfg)
         self.cfg, self.run_dir, self.resuming = cfg, run_dir, resume
         tune_cpu()
-        torch.manual_seed(cfg.seed)
-        np.random.seed(cfg.seed)
-        random.seed(cfg.seed)
-        if cfg.threads:
-            torch.set_num_threads(cfg.threads)
+        seed_everything(cfg.seed, cfg.threads)
         self.device = resolve_device(cfg.device)
         self.env = make_env(cfg.env, cfg.seed)
         self.actor, self.loss = make_agent(cfg, self.env, self.device)
         self.updater = make_updater(cfg, self.loss)
-        self.replay_buffer = make_replay_buffer(cfg, run_dir, self.env)
+        self.replay_buffer = make_replay_buffer(cfg, run_dir, self.env, self.device)
         self.progress = {"frames": 0, "last_log": 0, "last_return": float("nan"), "last_eval": float("nan")}
         self.progress.update(eval_returns=[], seconds=0.0, wandb_id=None)
         saved = self._restore() if resume else None
@@ -335,18 +328,20 @@ class Run:
             # None, not NaN, where nothing was measured: summary.json stays strict JSON
             "last_eval_return": None if math.isnan(last_eval) else last_eval,
             "last_train_return": None if math.isnan(last_return) else last_return,
+            "objective": evaluation_objective(progress["eval_returns"]),
             "code_version": self.code_version,  # of the process that wrote this (a resume may run other code)
         }
         with open(os.path.join(self.run_dir, "summary.json"), "w") as f:
             json.dump(summary, f)
         self.close()
         if self.interrupted:
+            how = "the same command" if cfg.resume == "auto" else f"python train.py resume={self.run_dir}"
             log.info(
-                "stopped by %s at frame %d with a checkpoint (exit status %d); continue with: python train.py resume=%s",
+                "stopped by %s at frame %d with a checkpoint (exit status %d); continue with: %s",
                 signal.Signals(self.stop.signal).name,
                 frames,
                 EXIT_STOPPED,
-                self.run_dir,
+                how,
             )
         else:
             log.info(

@@ -135,3 +135,34 @@ def check_resumable(run_dir: str, total_frames: int) -> None:
     frames = checkpoint_frames(run_dir)
     if frames is not None and frames >= total_frames:
         raise finished_error(run_dir, frames, total_frames)
+
+
+class RunFinished(Exception):
+    """``resume=auto`` found a finished run in the directory: nothing to train (not an error)."""
+
+
+def auto_resume_action(run_dir: str) -> str:
+    """What ``resume=auto`` does in ``run_dir``: ``"start"`` where there is no checkpoint (a
+    new directory, or an attempt that saved none), else ``"continue"`` (see ``check_unfinished``)."""
+    check_not_in_flight(run_dir, f"resume=auto ({run_dir})")
+    return "start" if latest_checkpoint(run_dir) is None else "continue"
+
+
+def check_unfinished(run_dir: str, total_frames: int) -> None:
+    """Raise ``RunFinished`` (one line saying so) where the run's checkpoint has ``total_frames``
+    or more."""
+    frames = checkpoint_frames(run_dir)
+    if frames is not None and frames >= total_frames:
+        raise RunFinished(
+            f"{run_dir}: finished ({frames} of {total_frames} frames), nothing to train; "
+            "pass collector.total_frames=<more> to extend it"
+        )
+
+
+def evaluation_objective(eval_returns) -> float | None:
+    """The value a hyper-parameter study maximises: the mean of a run's evaluation returns, the
+    area under its evaluation curve per evaluation. It rewards learning early as well as
+    learning well (the sample efficiency the paper claims), and averages over several
+    evaluations, which one last evaluation would not. None where nothing was evaluated."""
+    values = [value for _, value in eval_returns if value is not None]
+    return sum(values) / len(values) if values else None

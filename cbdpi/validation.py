@@ -4,6 +4,7 @@ checked before Hydra creates anything, each failure one ``ConfigError`` line nam
 
 from __future__ import annotations
 
+import itertools
 import os
 import re
 import typing
@@ -24,7 +25,7 @@ from cbdpi.algo.choices import (
 )
 from cbdpi.config import Config
 from cbdpi.errors import ConfigError
-from cbdpi.run_dir import check_fresh_run_dir, check_resumable
+from cbdpi.run_dir import auto_resume_action, check_fresh_run_dir, check_resumable, check_unfinished
 
 
 def _require(condition: bool, setting: str, message: str, value) -> None:
@@ -149,6 +150,19 @@ def _validate(cfg: Mapping) -> None:
         "replay_buffer.batch_size",
         f"is larger than replay_buffer.capacity={rb.capacity}: the buffer can never fill a batch",
         rb.batch_size,
+    )
+    where = rb.device
+    _require(
+        where in ("cpu", "auto") or re.fullmatch(r"cuda(:\d+)?", str(where)) is not None,
+        "replay_buffer.device",
+        "must be cpu, auto, cuda or cuda:N",
+        where,
+    )
+    _require(
+        not (rb.memmap and where != "cpu"),
+        "replay_buffer.device",
+        "a memory-mapped buffer (replay_buffer.memmap=true) lives on the host: use cpu",
+        where,
     )
     _require(col.total_frames >= 1, "collector.total_frames", "must be >= 1", col.total_frames)
     _require(col.frames_per_batch >= 1, "collector.frames_per_batch", "must be >= 1", col.frames_per_batch)
@@ -316,6 +330,54 @@ def resume_config(cfg: Mapping, run_dir: str, overrides: list[str]):
     return resumed
 
 
+# Set by train.py itself, not by the user: differs between the launches of one run.
+IGNORED_DIFFERENCES = ("logger.wandb.group",)
+
+
+def _flatten(node, prefix: str = "") -> dict:
+    if isinstance(node, dict):
+        flat = {}
+        for key, value in node.items():
+            flat.update(_flatten(value, f"{prefix}{key}."))
+        return flat
+    return {prefix[:-1]: node}
+
+
+def config_differences(saved: Mapping, cfg: Mapping) -> list[str]:
+    """The settings where ``cfg`` differs from a run's ``saved`` configuration, as
+    ``setting=<asked> (run: <saved>)``, leaving out the ones a resume may change
+    (``RESUME_OVERRIDES``) and settings the saved run's version of cbdpi did not have."""
+    old = _flatten(OmegaConf.to_container(saved, resolve=True))
+    new = _flatten(OmegaConf.to_container(cfg, resolve=True))
+    allowed = (*RESUME_OVERRIDES, *IGNORED_DIFFERENCES)
+    differences = []
+    for key in sorted(old.keys() & new.keys()):
+        if old[key] != new[key] and not any(key == a or key.startswith(a + ".") for a in allowed):
+            differences.append(f"{key}={new[key]!r} (run: {old[key]!r})")
+    return differences
+
+
+def auto_resume_config(cfg: Mapping, run_dir: str) -> tuple[DictConfig, bool]:
+    """``resume=auto`` in ``run_dir``: the configuration to train and whether it resumes.
+    Raises ``RunFinished`` for a finished run, ``ConfigError`` naming every setting that differs
+    from the run in the directory (nothing is changed then)."""
+    if auto_resume_action(run_dir) == "start":
+        return cfg, False
+    path = os.path.join(run_dir, "config.yaml")
+    try:
+        saved = OmegaConf.load(path)
+    except Exception as err:
+        raise ConfigError(f"resume=auto: {path} is unreadable ({str(err).splitlines()[0]})") from None
+    differences = config_differences(saved, cfg)
+    if differences:
+        raise ConfigError(
+            f"resume=auto: the run in {run_dir} has other settings: {'; '.join(differences)}; "
+            f"give this configuration another directory, or continue that run with resume={run_dir}"
+        )
+    check_unfinished(run_dir, OmegaConf.select(cfg, "collector.total_frames"))
+    return cfg, True
+
+
 def check_command_line(argv: list[str], config_dir: str, config_name: str = "config") -> None:
     """Everything about train.py's command line that can be checked without building anything,
     checked before Hydra creates a directory: the configuration of each job is composed with the
@@ -326,24 +388,53 @@ def check_command_line(argv: list[str], config_dir: str, config_name: str = "con
     Only errors about values are reported here; anything else (an unknown config group option, a
     malformed override, ``--cfg``/``--help``, ``-cp``/``-cd``) is left to Hydra itself."""
     from hydra import compose, initialize_config_dir
-    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-    from hydra._internal.utils import get_args_parser  # the parser @hydra.main itself uses
     from hydra.core.override_parser.overrides_parser import OverridesParser
     from hydra.errors import HydraException
 
-    args = get_args_parser().parse_args(argv)
+    args, _ = _hydra_flags().parse_known_args(argv)
     informational = args.help or args.hydra_help or args.cfg or args.info or args.shell_completion
     if informational or args.experimental_rerun or args.config_path or args.config_dir:
         return
-    parser = OverridesParser.create()
     try:
-        overrides = parser.parse_overrides(args.overrides)
-        jobs = BasicSweeper.split_arguments(overrides, None)[0] if args.multirun else [args.overrides]
+        overrides = OverridesParser.create().parse_overrides(args.overrides)
     except HydraException:  # a malformed override, or another sweeper's syntax: Hydra says which
         return
+    jobs = _sweep_jobs(overrides) if args.multirun else [args.overrides]
     with initialize_config_dir(config_dir=config_dir, version_base="1.3", job_name="train"):
         for job in jobs:
             _check_job(compose, config_name, job, single_run=not args.multirun)
+
+
+def _hydra_flags():
+    """The flags of ``@hydra.main``'s command line that decide whether train.py's check applies
+    (Hydra's own parser is not public API; unknown flags are left for Hydra to judge)."""
+    import argparse
+
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("overrides", nargs="*")
+    for flags in (("--help", "-h"), ("--hydra-help",), ("--resolve",), ("--multirun", "-m")):
+        parser.add_argument(*flags, action="store_true")
+    parser.add_argument("--cfg", "-c")
+    parser.add_argument("--package", "-p")
+    parser.add_argument("--info", "-i", nargs="?", const="all")
+    parser.add_argument("--shell-completion", "-sc", action="store_true")
+    for flags in (("--config-path", "-cp"), ("--config-name", "-cn"), ("--config-dir", "-cd")):
+        parser.add_argument(*flags)
+    parser.add_argument("--experimental-rerun")
+    return parser
+
+
+def _sweep_jobs(overrides) -> list[list[str]]:
+    """Each job's overrides of a basic sweep: the cross product of the sweep overrides' values
+    (``critics=1,2 seed=0,1``: four jobs), as Hydra's basic sweeper forms them."""
+    choices = []
+    for override in overrides:
+        if override.is_sweep_override():
+            key = override.get_key_element()
+            choices.append([f"{key}={value}" for value in override.sweep_string_iterator()])
+        else:
+            choices.append([override.input_line])
+    return [list(job) for job in itertools.product(*choices)]
 
 
 def command_line_values(overrides: list[str]) -> dict:
@@ -384,7 +475,11 @@ def _check_job(compose, config_name: str, overrides: list[str], single_run: bool
         cfg = compose_checked(compose, config_name, overrides)
     except HydraException:
         return  # not about a value (e.g. an unknown env=...): Hydra reports it when it composes
-    if cfg.resume is not None:
+    if cfg.resume == "auto":
+        validate_config(cfg)
+        if single_run and (run_dir := command_line_values(overrides).get("hydra.run.dir")) is not None:
+            auto_resume_config(cfg, os.path.abspath(str(run_dir)))  # may raise RunFinished: nothing to do
+    elif cfg.resume is not None:
         run_dir = os.path.abspath(cfg.resume)
         cfg = resume_config(cfg, run_dir, overrides)
         check_resumable(run_dir, cfg.collector.total_frames)

@@ -13,7 +13,7 @@ compile: true          # torch.compile the candidate evaluations and the trainin
 precision: fp32        # fp32 | bf16: the critic fits' matmuls in bf16 (fp32 weights, moments, targets)
 threads: null          # torch intra-op threads (null: torch's default, one per core)
 device: auto           # auto (cuda if there is a GPU) | cpu | cuda | cuda:N
-resume: null           # a run directory: continue that run from its last checkpoint
+resume: null           # a run directory: continue that run from its last checkpoint; auto: the run's own directory decides (start / continue / finished)
 
 env:                   # the env file (conf/env/) gives name/constructor/kwargs
   num_envs: 1          # >1: that many copies per collector (SerialEnv, or ParallelEnv if parallel)
@@ -33,6 +33,7 @@ replay_buffer:
   capacity: 1_000_000  # 4.2: at most 1M experiences
   batch_size: 512      # N, experiences per critic (4.2)
   memmap: false        # store on disk (memory-mapped) under the run directory
+  device: cpu          # cpu | auto: the run's device (on a GPU: no host-device copy per batch) | cuda | cuda:N
 
 schedule:
   updates_per_batch: 1      # Algorithm-1 passes after each collected batch
@@ -97,7 +98,7 @@ hydra:
       _target_: cbdpi.config.NoteNewDirectories
   run:  # a resumed run continues in its own directory (train.py's resolvers)
     dir: ${run_dir:${resume},outputs/${env.name}/${now:%Y-%m-%d_%H-%M-%S}}
-  output_subdir: ${hydra_subdir:${resume},${now:%Y-%m-%d_%H-%M-%S}}
+  output_subdir: ${hydra_subdir:${resume},${now:%Y-%m-%d_%H-%M-%S},${hydra.runtime.output_dir}}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}   # each job's overrides: <subdir>/.hydra/overrides.yaml

@@ -16,7 +16,7 @@ from cbdpi.algo.box import ActionBox
 from cbdpi.algo.critics import CriticEnsemble
 from cbdpi.algo.loss import CBDPILoss
 from cbdpi.algo.vae import ConditionalVAE
-from cbdpi.builders import tune_cpu, usable_cores
+from cbdpi.machine import tune_cpu, usable_cores
 
 # Under pytest-xdist (`-n 2`), the workers share the cores: each gets its share of threads, and so
 # do the train.py subprocesses it starts (OMP_NUM_THREADS), so that no two OpenMP pools fight over

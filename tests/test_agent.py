@@ -28,3 +28,36 @@ def test_readme_snippet_runs_on_the_fast_path_without_warnings():
     assert agent.updater.num_updates == 41  # frames 20..60: the buffer holds a batch from frame 20 on
     assert agent.loss.fused and all(isinstance(fit, AdamFit) for fit in agent.updater.critic_fits)
     assert namespace["metrics"]["loss_critic"].isfinite()
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("critics=0", "critics=0: needs at least 1 critic"),
+        ("replay_buffer.batch_size=big", "replay_buffer.batch_size='big': must be an integer"),
+        ("compile=no", "compile='no': must be true or false"),
+    ],
+)
+def test_make_cbdpi_refuses_what_train_py_refuses_with_its_line(override, message):
+    from torchrl.envs import GymEnv
+
+    from cbdpi.agent import make_cbdpi
+    from cbdpi.errors import ConfigError
+
+    with pytest.raises(ConfigError) as err:
+        make_cbdpi(GymEnv("Pendulum-v1"), ["env=Pendulum-v1", override])
+    assert str(err.value) == message or str(err.value).startswith(message)
+    assert "\n" not in str(err.value)
+
+
+def test_make_cbdpi_seeds_as_train_py_does():
+    import torch
+    from torchrl.envs import GymEnv
+
+    from cbdpi.agent import make_cbdpi
+
+    first = make_cbdpi(GymEnv("Pendulum-v1"), ["env=Pendulum-v1", *TINY, "seed=3"])
+    torch.manual_seed(99)  # whatever the process drew before: the configured seed decides
+    second = make_cbdpi(GymEnv("Pendulum-v1"), ["env=Pendulum-v1", *TINY, "seed=3"])
+    for a, b in zip(first.loss.parameters(), second.loss.parameters(), strict=True):
+        assert torch.equal(a, b)

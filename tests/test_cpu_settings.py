@@ -1,4 +1,4 @@
-"""The process-wide CPU settings every entry point applies first (``builders.tune_cpu``)."""
+"""The process-wide CPU settings every entry point applies first (``cbdpi.machine.tune_cpu``)."""
 
 import subprocess
 import sys
@@ -12,14 +12,14 @@ def run_python(code: str) -> subprocess.CompletedProcess:
 
 def test_denormals_are_flushed_on_every_thread_when_set_first():
     result = run_python(
-        f"import torch; torch.set_num_threads(2); from cbdpi.builders import tune_cpu; tune_cpu(); {PROBE}"
+        f"import torch; torch.set_num_threads(2); from cbdpi.machine import tune_cpu; tune_cpu(); {PROBE}"
     )
     assert result.returncode == 0, result.stderr
     assert result.stdout.split() == ["0"] and "warning" not in result.stderr
 
 
 def test_a_late_call_says_that_worker_threads_keep_denormals():
-    late = f"import torch; torch.set_num_threads(2); {PROBE}; from cbdpi.builders import tune_cpu; tune_cpu(); {PROBE}"
+    late = f"import torch; torch.set_num_threads(2); {PROBE}; from cbdpi.machine import tune_cpu; tune_cpu(); {PROBE}"
     result = run_python(late)
     assert result.returncode == 0, result.stderr
     before, after = map(int, result.stdout.split())

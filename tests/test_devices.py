@@ -7,11 +7,13 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs import GymEnv, InitTracker, TransformedEnv
 
+from cbdpi.algo.choices import BASELINE_SECTIONS
+from cbdpi.baselines.updater import Phase
 from cbdpi.builders import make_agent, make_replay_buffer, make_updater
 from cbdpi.evaluation import evaluate
 from conftest import compose_config
 
-SMALL = ["env=Pendulum-v1", "critics=2", "compile=false", "network.critic_hidden=[8]", "sac.hidden=[8]"]
+SMALL = ["env=Pendulum-v1", "critics=2", "compile=false", "network.critic_hidden=[8]"]
 
 
 @pytest.fixture(scope="module")
@@ -33,22 +35,20 @@ def test_cbdpi_reads_a_host_batch_on_its_device(host_buffer):
     assert tensors["obs"].shape == (2, 8, 3) and tensors["reward"].shape == (2, 8)
 
 
-def test_sac_moves_its_batch_to_its_device(host_buffer):
+@pytest.mark.parametrize("algo", sorted(BASELINE_SECTIONS))
+def test_a_baseline_moves_its_batch_to_its_device(host_buffer, algo):
     env, buffer = host_buffer
-    cfg = compose_config([*SMALL, "algo=sac", "replay_buffer.batch_size=8"])
+    cfg = compose_config([*SMALL, f"algo={algo}", "replay_buffer.batch_size=8"])
     updater = make_updater(cfg, make_agent(cfg, env)[1])
     seen = []
 
-    class Spy(torch.nn.Module):  # a SACLoss on meta: TorchRL's cannot even be built there (it reads values)
-        log_alpha = torch.zeros((), device="meta")
+    def spy(batch):  # TorchRL's losses cannot even be built on meta (they read values)
+        seen.append(batch["observation"].device.type)
+        return {}
 
-        def forward(self, batch):
-            seen.append(batch["observation"].device.type)
-            raise StopIteration
-
-    updater.loss = Spy()
-    with pytest.raises(StopIteration):
-        updater.update(updater.sample(buffer))
+    updater.device = torch.device("meta")
+    updater.phases = [Phase("spy", spy)]
+    updater.update(updater.sample(buffer))
     assert seen == ["meta"]
 
 

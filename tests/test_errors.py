@@ -8,6 +8,7 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.envs import GymEnv, Transform, TransformedEnv
 
+from cbdpi.algo.choices import ALGOS
 from cbdpi.errors import ConfigError, NonFiniteLossError
 from cbdpi.guard import NonFiniteGuard
 from cbdpi.run import train
@@ -34,6 +35,11 @@ BAD_CONFIGS = [
         "replay_buffer.batch_size=16: is larger than replay_buffer.capacity=8: the buffer can never fill a batch",
     ),
     ("collector.total_frames=-5", "collector.total_frames=-5: must be >= 1"),
+    ("algo=sac_zoo sac.lr=0", "sac.lr=0.0: must be > 0"),
+    ("algo=tqc tqc.drop_per_net=25", "tqc.drop_per_net=25: must be in [0, tqc.num_quantiles=25)"),
+    ("algo=td3 td3.policy_delay=0", "td3.policy_delay=0: must be >= 1"),
+    ("algo=td3 td3.exploration_noise=-0.1", "td3.exploration_noise=-0.1: must be >= 0"),
+    ("algo=crossq crossq.adam_betas=[0.5,1.5]", "crossq.adam_betas=[0.5, 1.5]: must be two numbers in [0, 1)"),
     ("loss.alpha=1.5", "loss.alpha=1.5: the critic learning rate of Eq. 4 must be in (0, 1]"),
     ("loss.actor_lambda=0", "loss.actor_lambda=0.0: lambda of Eq. 5 must be in (0, 1]"),
     ("loss.rho=0", "loss.rho=0.0: the advantage range of the dueling head must be > 0"),
@@ -70,7 +76,9 @@ TYPE_ERRORS = [
     ("compile=no", "compile='no': must be true or false"),
     ("threads=1.5", "threads=1.5: must be null or an integer"),
     ("network.critic_hidden=[a]", "network.critic_hidden=['a']: must be a list of integers"),
-    ("sac.target_entropy=high", "sac.target_entropy='high': must be \"auto\" or a number"),
+    ("algo=sac sac.target_entropy=high", "sac.target_entropy='high': must be \"auto\" or a number"),
+    ("algo=tqc tqc.num_quantiles=many", "tqc.num_quantiles='many': must be an integer"),
+    ("algo=crossq crossq.renorm_warmup=1.5", "crossq.renorm_warmup=1.5: must be an integer"),
     ("loss.nosuch=1", "loss.nosuch=1: no such setting"),
     ("collector.total_frames=${nope}", "collector.total_frames='${nope}': Interpolation key 'nope' not found"),
 ]
@@ -79,7 +87,7 @@ TYPE_ERRORS = [
 @pytest.mark.slow
 @pytest.mark.parametrize("override, message", BAD_CONFIGS, ids=[o for o, _ in BAD_CONFIGS])
 def test_bad_config_is_a_clear_error(tmp_path, override, message):
-    cfg = compose_config([*TINY, override])
+    cfg = compose_config([*TINY, *override.split()])
     with pytest.raises(ConfigError) as err:
         train(cfg, str(tmp_path))
     assert str(err.value).startswith(message) and "\n" not in str(err.value)
@@ -88,7 +96,7 @@ def test_bad_config_is_a_clear_error(tmp_path, override, message):
 @pytest.mark.parametrize("override, message", TYPE_ERRORS, ids=[o for o, _ in TYPE_ERRORS])
 def test_a_value_of_the_wrong_type_is_a_clear_error(override, message):
     with pytest.raises(ConfigError) as err:
-        check_command_line([*TINY, override], CONFIG_DIR)
+        check_command_line([*TINY, *override.split()], CONFIG_DIR)
     assert str(err.value).startswith(message) and "\n" not in str(err.value)
 
 
@@ -102,8 +110,8 @@ def test_compose_checked_leaves_what_is_not_a_value_to_hydra():
             compose_checked(compose, "config", [*TINY, "compile=off"])
         with pytest.raises(HydraException, match="Ambiguous value for argument 'compile=true,false'"):
             compose_checked(compose, "config", [*TINY, "compile=true,false"])  # a sweep where none runs
-        with pytest.raises(HydraException, match="Could not find 'algo/td3'"):
-            compose_checked(compose, "config", [*TINY, "algo=td3"])
+        with pytest.raises(HydraException, match="Could not find 'algo/ddpg'"):
+            compose_checked(compose, "config", [*TINY, "algo=ddpg"])
 
 
 def test_the_schema_types_every_setting_and_the_command_line_check_accepts_good_ones():
@@ -111,7 +119,7 @@ def test_the_schema_types_every_setting_and_the_command_line_check_accepts_good_
     check_command_line(["-m", *TINY, "critics=1,2", "compile=true,false"], CONFIG_DIR)
     with pytest.raises(ConfigError, match=r"^critics=0: needs at least 1 critic$"):
         check_command_line(["-m", *TINY, "critics=1,0"], CONFIG_DIR)  # every job of a sweep
-    for algo in ("cbdpi", "sac"):
+    for algo in ALGOS:
         cfg = compose_config([f"algo={algo}"])
         assert OmegaConf.missing_keys(cfg) == set()  # conf/ gives every setting of the schema a value
         assert OmegaConf.get_type(cfg.loss).__name__ == "LossConfig" and isinstance(cfg.compile, bool)

@@ -47,22 +47,3 @@ def test_state_saved_by_one_fit_continues_in_the_other(first, second):
     other.load_state_dict(state)
     other(*data, steps=3)
     _assert_same_parameters(resumed, straight)
-
-
-@pytest.mark.parametrize("fit_class", [AdamFit, OptimizerFit])
-def test_the_former_adam_fit_state_format_still_loads(fit_class):
-    data = _data()
-    straight, resumed = _net(), _net()
-    AdamFit(straight, actor_mse, lr=1e-2)(*data, steps=4)
-    fit = AdamFit(resumed, actor_mse, lr=1e-2)
-    fit(*data, steps=2)
-    new = fit.state_dict()
-    old = {  # what checkpoints held before both fits shared torch.optim.Adam's format
-        "exp_avg": [new["state"][i]["exp_avg"] for i in range(len(new["state"]))],
-        "exp_avg_sq": [new["state"][i]["exp_avg_sq"] for i in range(len(new["state"]))],
-        "step": torch.tensor(2.0, dtype=torch.float64),
-    }
-    other = fit_class(resumed, actor_mse, lr=1e-2)
-    other.load_state_dict(old)
-    other(*data, steps=2)
-    _assert_same_parameters(resumed, straight)

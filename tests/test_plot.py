@@ -2,8 +2,6 @@
 
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +10,6 @@ import yaml
 from omegaconf import OmegaConf
 
 from cbdpi import plot
-from conftest import ROOT
 
 STEPS = [1000, 2000, 3000, 4000, 5000]
 OFFSETS = {"base": (-100.0, 0.0, 100.0), "ablation": (-200.0, 0.0, 300.0)}
@@ -134,34 +131,6 @@ def test_no_run_found_is_a_one_line_error(tmp_path, capsys):
     assert not (tmp_path / "x.png").exists()
     with pytest.raises(plot.NoRunsError):
         plot.load_runs([tmp_path / "empty"])
-
-
-def _benchmark(*args):
-    script = ROOT / "benchmarks" / "sample_efficiency.py"
-    return subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=120)
-
-
-@pytest.mark.slow  # runs the script in a subprocess
-def test_benchmark_plot_only(runs_dir, tmp_path):
-    png, md = tmp_path / "se.png", tmp_path / "se.md"
-    result = _benchmark("--plot-only", "--out", str(runs_dir), "--png", str(png), "--table", str(md))
-    assert result.returncode == 0, result.stderr
-    assert png.stat().st_size > 0
-    assert "steps to ≥ -200" in md.read_text()
-    assert "| cbdpi network.dueling=false |" in md.read_text()  # without --grid: every run under --out
-    assert "## Pendulum-v1, per seed" in md.read_text()
-
-
-@pytest.mark.slow  # runs the script in subprocesses
-def test_benchmark_plot_only_plots_the_grids_cells_alone(runs_dir, tmp_path):
-    png, md = tmp_path / "se.png", tmp_path / "se.md"
-    args = ["--plot-only", "--out", str(runs_dir), "--png", str(png), "--table", str(md)]
-    result = _benchmark(*args, "--grid", "pendulum")  # its cells: Pendulum-v1/cbdpi and /sac
-    assert result.returncode == 0, result.stderr
-    assert "| cbdpi | 3 |" in md.read_text() and "dueling" not in md.read_text()
-    result = _benchmark(*args, "--grid", "pendulum", "--cells", "sac")
-    assert result.returncode == 2
-    assert result.stderr.strip() == f"sample_efficiency: error: no run of Pendulum-v1/sac under {runs_dir}"
 
 
 def test_train_threshold_and_per_env_steps(runs_dir, tmp_path):

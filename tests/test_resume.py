@@ -244,19 +244,6 @@ def test_checkpoint_holds_the_filled_rows_and_restores_the_buffer_exactly(tmp_pa
     assert (restored.storage._storage[: len(buffer)] == buffer.storage._storage[: len(buffer)]).all()
 
 
-def test_checkpoint_of_the_earlier_layout_still_loads(tmp_path):
-    from cbdpi.checkpoint import LEGACY_BUFFER_DIR, load_checkpoint
-
-    buffer = _buffer("memory", 100, tmp_path)
-    buffer.extend(_transitions(0, 30))
-    folder = Path(save_checkpoint(str(tmp_path / "run"), {"frames": 30}))  # state.pt only
-    buffer.dumps(folder / LEGACY_BUFFER_DIR)  # the buffer as ReplayBuffer.dumps wrote it
-    restored = _buffer("memory", 100, tmp_path)
-    assert load_checkpoint(str(tmp_path / "run"), restored) == {"frames": 30}
-    assert len(restored) == 30 and restored.writer.state_dict() == buffer.writer.state_dict()
-    assert (restored.storage._storage[:30] == buffer.storage._storage[:30]).all()
-
-
 def test_resume_with_a_wrapped_around_buffer_equals_straight_run(tmp_path):
     # capacity 40 < 150 frames: the buffer has wrapped around when the checkpoint is written
     overrides = [*SMALL, "replay_buffer.capacity=40", "checkpoint.interval=0", "eval.interval=0"]

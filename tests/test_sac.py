@@ -1,4 +1,4 @@
-"""The SAC baseline (cbdpi/sac.py): actor modes, one update step, checkpoint state, learning."""
+"""The SAC baseline (cbdpi/baselines/sac.py): actor modes, one update step, checkpoint state, learning."""
 
 import copy
 
@@ -7,7 +7,8 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from cbdpi.baselines.sac import SACUpdater, make_sac_agent, make_sac_updater
+from cbdpi.baselines.sac import make_sac_agent, make_sac_updater
+from cbdpi.baselines.updater import ActorCriticUpdater
 from cbdpi.builders import make_env, make_replay_buffer
 from cbdpi.errors import NonFiniteLossError
 from cbdpi.evaluation import evaluate
@@ -15,7 +16,7 @@ from conftest import compose_config
 
 
 def _compose(overrides=()):
-    return compose_config(["env=Pendulum-v1", "algo=sac", *overrides])
+    return compose_config(["env=Pendulum-v1", "algo=sac", "compile=false", *overrides])
 
 
 @pytest.fixture(scope="module")
@@ -168,9 +169,10 @@ def test_nan_reward_raises_naming_the_loss(cfg, transitions):
 
 def test_updater_is_sized_from_the_config(cfg):
     _, _, loss, updater = _build(cfg)
-    assert isinstance(updater, SACUpdater)
-    assert updater.batch_size == 256 and updater.tau == cfg.sac.tau
-    assert all(group["lr"] == cfg.sac.lr for opt in updater.optimizers for group in opt.param_groups)
+    assert isinstance(updater, ActorCriticUpdater)
+    assert updater.batch_size == 256 and updater.target_updater.eps == pytest.approx(1 - cfg.sac.tau)
+    assert set(updater.optimizers) == {"actor", "critic", "alpha"}
+    assert all(group["lr"] == cfg.sac.lr for opt in updater.optimizers.values() for group in opt.param_groups)
 
 
 def _train(env, actor, updater, rb, steps, random_steps):

@@ -9,8 +9,9 @@ import sys
 import pytest
 from omegaconf import OmegaConf
 
-from cbdpi.builders import check_action_spec, compile_available
+from cbdpi.builders import check_action_spec
 from cbdpi.errors import ConfigError
+from cbdpi.machine import compile_available
 from cbdpi.run import EXIT_STOPPED, StopRequest
 from cbdpi.run_dir import latest_checkpoint
 from conftest import ROOT, TINY, compose_config, run_train, train_command, train_env
@@ -174,7 +175,7 @@ def test_compile_falls_back_to_eager_without_a_cpp_compiler(monkeypatch, capsys)
 def test_help_describes_the_main_settings(tmp_path):
     result = run_train(["--help"], tmp_path, timeout=120)
     assert result.returncode == 0
-    for setting in ("critics=16", "precision=fp32|bf16", "resume=RUN_DIR", "algo: cbdpi, sac"):
+    for setting in ("critics=16", "precision=fp32|bf16", "resume=RUN_DIR", "algo: cbdpi, crossq, sac, sac_zoo, td3, tqc"):
         assert setting in result.stdout, setting
 
 

@@ -118,7 +118,7 @@ class DiscriminatorActor(TensorDictModuleBase):
         if obs.shape[0] <= chunk:
             return self.network(obs, candidates)
         # one output allocated up front: no small allocations outlive a chunk's large temporaries
-        # (those would fragment the heap, see builders.tune_malloc)
+        # (those would fragment the heap, see cbdpi.machine.tune_malloc)
         probs = obs.new_empty(candidates.shape[:2])
         for i in range(0, obs.shape[0], chunk):
             probs[i : i + chunk] = self.network(obs[i : i + chunk], candidates[i : i + chunk])

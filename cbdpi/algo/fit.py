@@ -61,7 +61,7 @@ class OptimizerFit:
         return self.optim.state_dict()
 
     def load_state_dict(self, state: dict) -> None:
-        self.optim.load_state_dict(_as_adam_state(state, self.optim))
+        self.optim.load_state_dict(state)
 
 
 def make_fit(module: nn.Module, loss_fn: Callable, lr: float, compile: bool, autocast: torch.dtype | None = None):
@@ -142,7 +142,6 @@ class AdamFit:
         return {"state": state, "param_groups": self._param_groups}
 
     def load_state_dict(self, state: dict) -> None:
-        state = _as_adam_state(state, None)
         if state["state"]:
             entries = [state["state"][i] for i in range(len(self.params))]
         else:  # a fit that never stepped
@@ -154,20 +153,6 @@ class AdamFit:
             buf.copy_(entry["exp_avg"])
             sq.copy_(entry["exp_avg_sq"])
         self.step_count = torch.as_tensor(entries[0]["step"], dtype=torch.float64).clone().reshape(())
-
-
-def _as_adam_state(state: dict, optim: torch.optim.Optimizer | None) -> dict:
-    """``state`` in ``torch.optim.Adam``'s format. Checkpoints written before both fits shared that
-    format hold ``AdamFit``'s own (``exp_avg``, ``exp_avg_sq``, ``step``): converted here."""
-    if "param_groups" in state:
-        return state
-    step = torch.as_tensor(state["step"], dtype=torch.float32)
-    entries = {
-        i: {"step": step.clone(), "exp_avg": m, "exp_avg_sq": v}
-        for i, (m, v) in enumerate(zip(state["exp_avg"], state["exp_avg_sq"], strict=True))
-    }
-    groups = optim.state_dict()["param_groups"] if optim is not None else [{"params": list(entries)}]
-    return {"state": entries if float(step) > 0 else {}, "param_groups": groups}
 
 
 class _LossOf(nn.Module):

@@ -86,13 +86,13 @@ def make_crossq_updater(cfg, loss: CrossQLoss) -> ActorCriticUpdater:
 
     def critic_step(batch):
         loss_qvalue, _ = loss.qvalue_loss(batch)
-        zero_step([optimizers["critic"]], loss_qvalue)
+        zero_step([optimizers["critic"]], {"loss_qvalue": loss_qvalue})
         return {"loss_qvalue": loss_qvalue.detach()}
 
     def actor_step(batch):
         loss_actor, meta = loss.actor_loss(batch)
         loss_alpha = loss.alpha_loss(log_prob=meta["log_prob"])
-        zero_step([optimizers["actor"], optimizers["alpha"]], loss_actor + loss_alpha)
+        zero_step([optimizers["actor"], optimizers["alpha"]], {"loss_actor": loss_actor, "loss_alpha": loss_alpha})
         return {
             "loss_actor": loss_actor.detach(),
             "loss_alpha": loss_alpha.detach(),
@@ -113,14 +113,8 @@ def make_crossq_updater(cfg, loss: CrossQLoss) -> ActorCriticUpdater:
     return ActorCriticUpdater(
         loss,
         [
-            Phase("critic", critic_step, losses=("loss_qvalue",), modes=lambda: modes(False)),
-            Phase(
-                "actor",
-                actor_step,
-                every=cq.policy_delay,
-                losses=("loss_actor", "loss_alpha"),
-                modes=lambda: modes(True),
-            ),
+            Phase("critic", critic_step, modes=lambda: modes(False)),
+            Phase("actor", actor_step, every=cq.policy_delay, modes=lambda: modes(True)),
         ],
         optimizers,
         batch_size=cfg.replay_buffer.batch_size,

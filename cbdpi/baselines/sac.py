@@ -68,14 +68,14 @@ def make_sac_updater(cfg, loss: SACLoss, section=None) -> ActorCriticUpdater:
 
     def step(batch):
         loss_td = loss(batch)
-        zero_step(optimizers.values(), loss_td["loss_actor"] + loss_td["loss_qvalue"] + loss_td["loss_alpha"])
+        zero_step(optimizers.values(), {key: loss_td[key] for key in LOSSES})
         target_updater.step()
         return {key: loss_td[key].detach() for key in METRICS}
 
     hint = f"lower {'tqc' if section is not cfg.sac else 'sac'}.lr or check rewards/observations for NaN"
     return ActorCriticUpdater(
         loss,
-        [Phase("sac", step, losses=LOSSES)],
+        [Phase("sac", step)],
         optimizers,
         batch_size=cfg.replay_buffer.batch_size,
         target_updater=target_updater,

@@ -66,20 +66,20 @@ def make_td3_updater(cfg, loss: TD3Loss) -> ActorCriticUpdater:
 
     def critic_step(batch):
         loss_qvalue, _ = loss.value_loss(batch)
-        zero_step([optimizers["critic"]], loss_qvalue)
+        zero_step([optimizers["critic"]], {"loss_qvalue": loss_qvalue})
         return {"loss_qvalue": loss_qvalue.detach()}
 
     def actor_step(batch):
         loss_actor, _ = loss.actor_loss(batch)
-        zero_step([optimizers["actor"]], loss_actor)
+        zero_step([optimizers["actor"]], {"loss_actor": loss_actor})
         target_updater.step()  # actor and critic targets, on the delayed schedule (TD3's Algorithm 1)
         return {"loss_actor": loss_actor.detach()}
 
     return ActorCriticUpdater(
         loss,
         [
-            Phase("critic", critic_step, losses=("loss_qvalue",)),
-            Phase("actor", actor_step, every=td3.policy_delay, losses=("loss_actor",)),
+            Phase("critic", critic_step),
+            Phase("actor", actor_step, every=td3.policy_delay),
         ],
         optimizers,
         batch_size=cfg.replay_buffer.batch_size,

@@ -7,9 +7,8 @@ Stable-Baselines3 schedule TD3's and CrossQ's delayed policy updates. It has the
 ``cbdpi.algo.updater.CBDPIUpdater`` (``batch_size``, ``sample``, ``update``, ``num_updates``,
 ``state_dict``), so the run's loop drives every algorithm alike.
 
-Each phase's step (losses, backward, optimiser steps) can be compiled with ``torch.compile`` as
-one graph, as the sota-implementations compile theirs; the finite check of its losses runs
-after it, outside the graph.
+Each phase's step (losses, finite check, backward, optimiser steps) can be compiled with
+``torch.compile``, as the sota-implementations compile theirs.
 """
 
 from __future__ import annotations
@@ -26,24 +25,23 @@ from cbdpi.errors import NonFiniteLossError
 
 @dataclass
 class Phase:
-    """``step(batch) -> {name: detached scalar}``, run every ``every`` updates; ``losses``: the
-    names among its outputs that must stay finite; ``modes``: a context manager entered around
-    the (compiled) step, e.g. to set the networks' train/eval modes, which a compiled graph
-    assumes fixed."""
+    """``step(batch) -> {name: detached scalar}``, run every ``every`` updates; ``modes``: a
+    context manager entered around the (compiled) step, e.g. to set the networks' train/eval
+    modes, which a compiled graph assumes fixed."""
 
     name: str
     step: Callable[[TensorDictBase], dict]
     every: int = 1
-    losses: tuple[str, ...] = ()
     modes: Callable[[], contextlib.AbstractContextManager] = contextlib.nullcontext
 
 
-def check_finite(metrics: dict, names, num_updates: int, hint: str) -> None:
-    """Raise ``NonFiniteLossError`` naming the first of ``names`` in ``metrics`` that is NaN or inf."""
-    for name in names:
-        value = metrics[name]
+def check_finite(losses: dict) -> None:
+    """Raise ``NonFiniteLossError`` naming the first of ``losses`` (name: scalar) that is NaN or
+    inf. A step calls it between its losses and its optimiser steps, so a NaN never reaches the
+    parameters (compiled, the step is two graphs, split at this check)."""
+    for name, value in losses.items():
         if not bool(torch.isfinite(value).all()):
-            raise NonFiniteLossError(f"{name} became {value.item()} during update {num_updates}: {hint}")
+            raise NonFiniteLossError(f"{name} became {value.item()}")
 
 
 class ActorCriticUpdater:
@@ -70,8 +68,7 @@ class ActorCriticUpdater:
         self.hint = hint
         self.compiled = compile
         self.phases = [
-            Phase(p.name, torch.compile(p.step, dynamic=False) if compile else p.step, p.every, p.losses, p.modes)
-            for p in phases
+            Phase(p.name, torch.compile(p.step, dynamic=False) if compile else p.step, p.every, p.modes) for p in phases
         ]
         self.device = next(loss.parameters()).device
         self._num_updates = 0
@@ -92,8 +89,10 @@ class ActorCriticUpdater:
         for phase in self.phases:
             if self._num_updates % phase.every == 0:
                 with phase.modes():
-                    metrics = phase.step(batch)
-                check_finite(metrics, phase.losses, self._num_updates + 1, self.hint)
+                    try:
+                        metrics = phase.step(batch)
+                    except NonFiniteLossError as err:
+                        raise NonFiniteLossError(f"{err} during update {self._num_updates + 1}: {self.hint}") from None
                 self._metrics.update(metrics)
         self._num_updates += 1
         return TensorDict({k: v.detach().clone() for k, v in self._metrics.items()})
@@ -112,8 +111,11 @@ class ActorCriticUpdater:
         self._num_updates = state["num_updates"]
 
 
-def zero_step(optimizers, total: torch.Tensor) -> None:
-    """Backward of ``total`` and one step of each of ``optimizers`` (gradients cleared first)."""
+def zero_step(optimizers, losses: dict) -> None:
+    """Check ``losses`` (name: scalar), then backward of their sum and one step of each of
+    ``optimizers`` (gradients cleared first)."""
+    check_finite(losses)
+    total = sum(losses.values())
     for optim in optimizers:
         optim.zero_grad(set_to_none=True)
     total.backward()

@@ -1,0 +1,318 @@
+"""Algorithms compared across seeds with the field's statistics: rliable's interquartile mean
+(IQM) and stratified-bootstrap 95% confidence intervals (Agarwal et al., NeurIPS 2021), the
+probability of improvement, and the paper's own views (training return per episode, falls).
+
+    python -m cbdpi.analysis RUN_DIRS... --out docs/peers --steps BipedalWalker-v3=25000,50000,100000 \\
+        --steps Pendulum-v1=5000,10000,20000 --reference cbdpi
+
+Each argument is a run directory or a folder holding them (``cbdpi.plot``'s loader: finished,
+stopped or in-flight runs, or the CSV logs ``--export`` copies). Runs group by env and label
+(``algo`` plus the overrides that change the experiment). Writes, per env, ``<out>_<env>.png``
+(IQM evaluation return against env steps with its 95% band; training return per episode and per
+env step; training episodes ended by a fall, cumulated) and one markdown file ``<out>.md``: IQM
+[95% CI] of the evaluation return at each ``--steps``, wall time per 100k env steps, gradient
+steps per env step, the commits the runs ran, published numbers where known (labelled so), and
+the probability that ``--reference`` improves on each other label.
+
+With few seeds an IQM is a trimmed mean: 3 seeds trim none (it is their mean), 5 trim one from
+each end. A run scores at a step only if it was evaluated there (``Run.value_at`` between its
+evaluations): a label's cell names how many seeds it holds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from cbdpi.plot import NoRunsError, Run, _parse_steps, load_runs
+
+REPS = 2000  # bootstrap resamples (rliable's examples use 2000-50000; 2000 keeps a table under a second)
+SMOOTH = 10  # training episodes per trailing mean, as the existing figures
+
+# Published numbers, not measured here: rl-baselines3-zoo's trained agents (one seed each,
+# deterministic evaluation of 10 episodes; DLR-RM/rl-trained-agents */BipedalWalker-v3_1/
+# evaluations.npz) and its benchmark table (final scores at 500k).
+PUBLISHED = {
+    "BipedalWalker-v3": {
+        "tqc (zoo agent)": {50_000: 239.5, 100_000: 324.9, 300_000: 332.3, 500_000: 293.4},
+        "sac (zoo agent)": {50_000: -48.1, 100_000: -72.7, 300_000: 194.4, 500_000: 297.2},
+        "td3 (zoo agent)": {50_000: -103.2, 100_000: -11.8, 300_000: 314.8, 500_000: 310.8},
+    }
+}
+PUBLISHED_FINAL = "rl-baselines3-zoo benchmark at 500k steps: SAC 297.7 ± 33.1, TQC 329.8"
+
+
+def _rliable():
+    # imported on use: rliable pulls in arch/statsmodels (a second of import), which train.py never needs
+    from rliable import library as rly
+    from rliable import metrics
+
+    return rly, metrics
+
+
+def _summary(run: Run) -> dict:
+    path = run.path / "summary.json"
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
+def _commit(run: Run, summary: dict) -> str | None:
+    """The commit the run's code came from: summary.json's ``code_version``, else the newest
+    starting line of its train.log (``... code <sha>``)."""
+    version = summary.get("code_version")
+    log = run.path / "train.log"
+    if not version and log.is_file():
+        found = re.findall(r" code ([0-9a-f]{7,40}(?:\+dirty)?)", log.read_text())
+        version = found[-1] if found else None
+    return version[:7] + ("+dirty" if version.endswith("+dirty") else "") if version else None
+
+
+def run_table(runs: Sequence[Run]) -> pd.DataFrame:
+    """One row per run: env, label, seed, frames reached, seconds, updates, commit."""
+    rows = []
+    for run in runs:
+        summary = _summary(run)
+        rows.append(
+            {
+                "env": run.env,
+                "label": run.label,
+                "seed": run.seed,
+                "frames": run.frames,
+                "seconds": summary.get("seconds"),
+                "updates": summary.get("updates"),
+                "finished": bool(summary) and not summary.get("interrupted", False),
+                "commit": _commit(run, summary),
+                "path": str(run.path),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def episode_table(runs: Sequence[Run]) -> pd.DataFrame:
+    """One row per training episode: env, label, seed, episode index, env step it ended at,
+    return, and whether the env ended it (a fall) where known."""
+    frames = []
+    for run in runs:
+        if not run.train_episodes:
+            continue
+        steps, returns = map(np.asarray, zip(*run.train_episodes))
+        ended = dict(run.train_terminated)
+        frames.append(
+            pd.DataFrame(
+                {
+                    "env": run.env,
+                    "label": run.label,
+                    "seed": run.seed,
+                    "episode": np.arange(1, len(steps) + 1),
+                    "step": steps,
+                    "return": returns,
+                    "fell": [ended.get(step, np.nan) for step in steps],
+                }
+            )
+        )
+    columns = ["env", "label", "seed", "episode", "step", "return", "fell"]
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=columns)
+
+
+def scores_at(runs: Sequence[Run], step: float) -> np.ndarray:
+    """(runs with a score at ``step``, 1 task) evaluation returns, rliable's layout."""
+    values = [v for v in (run.value_at(step) for run in runs) if v is not None]
+    return np.asarray(values, dtype=float).reshape(-1, 1)
+
+
+def iqm_interval(scores: np.ndarray, reps: int = REPS, seed: int = 0) -> tuple[float, float, float]:
+    """IQM of ``scores`` (runs x tasks) and its stratified-bootstrap 95% interval."""
+    rly, metrics = _rliable()
+    np.random.seed(seed)  # rliable draws from numpy's global generator: the same table every time
+    point, interval = rly.get_interval_estimates(
+        {"x": scores}, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps
+    )
+    return float(point["x"][0]), float(interval["x"][0, 0]), float(interval["x"][1, 0])
+
+
+def iqm_curve(runs: Sequence[Run], steps: np.ndarray, reps: int = REPS) -> pd.DataFrame:
+    """IQM and 95% interval at each of ``steps`` where at least 2 runs have a score."""
+    rows = []
+    for step in steps:
+        scores = scores_at(runs, step)
+        if len(scores) >= 2:
+            iqm, low, high = iqm_interval(scores, reps)
+            rows.append({"step": step, "iqm": iqm, "low": low, "high": high, "seeds": len(scores)})
+    return pd.DataFrame(rows, columns=["step", "iqm", "low", "high", "seeds"])
+
+
+def probability_of_improvement(x: np.ndarray, y: np.ndarray, reps: int = REPS, seed: int = 0):
+    """P(a run of X scores above a run of Y), with its stratified-bootstrap 95% interval."""
+    rly, metrics = _rliable()
+    np.random.seed(seed)
+    point, interval = rly.get_interval_estimates({"p": (x, y)}, metrics.probability_of_improvement, reps=reps)
+    low, high = np.ravel(interval["p"])
+    return float(point["p"]), float(low), float(high)
+
+
+def group(runs: Sequence[Run]) -> dict[str, dict[str, list[Run]]]:
+    """env -> label -> runs, labels in order of first appearance."""
+    grouped: dict[str, dict[str, list[Run]]] = {}
+    for run in runs:
+        grouped.setdefault(run.env, {}).setdefault(run.label, []).append(run)
+    return grouped
+
+
+def _cell(runs: Sequence[Run], step: float) -> str:
+    scores = scores_at(runs, step)
+    if len(scores) == 0:
+        return "–"
+    if len(scores) == 1:
+        return f"{scores[0, 0]:.0f} (1 seed)"
+    iqm, low, high = iqm_interval(scores)
+    return f"{iqm:.0f} [{low:.0f}, {high:.0f}] ({len(scores)})"
+
+
+def _hours_per_100k(table: pd.DataFrame) -> str:
+    done = table.dropna(subset=["seconds", "frames"])
+    if done.empty:
+        return "–"
+    hours = done["seconds"] / done["frames"] * 1e5 / 3600
+    return f"{hours.median():.1f}"
+
+
+def _grad_steps(table: pd.DataFrame) -> str:
+    done = table.dropna(subset=["updates", "frames"])
+    return "–" if done.empty else f"{(done['updates'] / done['frames']).median():.2f}"
+
+
+def format_tables(runs: Sequence[Run], steps: dict[str | None, list[int]], reference: str | None) -> str:
+    """The markdown tables of every env (see the module docstring)."""
+    runs_df = run_table(runs)
+    out = []
+    for env, labels in group(runs).items():
+        env_steps = steps.get(env) or steps.get(None) or sorted({int(s) for r in runs for s in r.steps[-1:]})
+        out.append(f"## {env}\n")
+        header = ["label", "seeds", *(f"{s // 1000}k" for s in env_steps), "h / 100k steps", "grad steps / env step"]
+        out.append("| " + " | ".join(header) + " |")
+        out.append("|" + "---|" * len(header))
+        for label, group_runs in labels.items():
+            table = runs_df[(runs_df.env == env) & (runs_df.label == label)]
+            commits = ", ".join(sorted({c for c in table.commit if c})) or "?"
+            cells = [_cell(group_runs, s) for s in env_steps]
+            row = [f"{label} (`{commits}`)", str(len(group_runs)), *cells, _hours_per_100k(table), _grad_steps(table)]
+            out.append("| " + " | ".join(row) + " |")
+        for label, values in PUBLISHED.get(env, {}).items():
+            cells = [f"{values[s]:.0f}" if s in values else "–" for s in env_steps]
+            out.append("| " + " | ".join([f"{label}: published, not measured here", "1", *cells, "–", "–"]) + " |")
+        if PUBLISHED.get(env):
+            out.append(f"\n{PUBLISHED_FINAL} (published, not measured here).")
+        out.append(
+            "\nCells: IQM of the evaluation return [stratified-bootstrap 95% CI] (seeds scored at that step); "
+            "h / 100k steps: median wall time per 100k env steps of the finished runs, one thread each."
+        )
+        if reference in labels:
+            out.append(_improvement_table(labels, reference, env_steps))
+        out.append("")
+    return "\n".join(out) + "\n"
+
+
+def _improvement_table(labels: dict[str, list[Run]], reference: str, env_steps: list[int]) -> str:
+    lines = [f"\nP({reference} > label): probability that a run of {reference} scores above a run of the other label"]
+    lines.append("at the step, [95% CI]; 0.5 = no difference.\n")
+    lines.append("| label | " + " | ".join(f"{s // 1000}k" for s in env_steps) + " |")
+    lines.append("|" + "---|" * (len(env_steps) + 1))
+    for label, other in labels.items():
+        if label == reference:
+            continue
+        cells = []
+        for step in env_steps:
+            x, y = scores_at(labels[reference], step), scores_at(other, step)
+            if len(x) < 2 or len(y) < 2:
+                cells.append("–")
+                continue
+            p, low, high = probability_of_improvement(x, y)
+            cells.append(f"{p:.2f} [{low:.2f}, {high:.2f}]")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _smoothed(values: np.ndarray, window: int = SMOOTH) -> np.ndarray:
+    return pd.Series(values).rolling(window, min_periods=window).mean().to_numpy()
+
+
+def plot_env(env: str, labels: dict[str, list[Run]], episodes: pd.DataFrame, path: Path) -> None:
+    """The four panels of one env (module docstring)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 4, figsize=(22, 4.8))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for index, (label, group_runs) in enumerate(labels.items()):
+        color = colors[index % len(colors)]
+        grid = np.unique(np.concatenate([run.steps for run in group_runs]))
+        curve = iqm_curve(group_runs, grid, reps=500)
+        if len(curve):
+            axes[0].plot(curve.step, curve.iqm, color=color, label=f"{label} ({len(group_runs)})")
+            axes[0].fill_between(curve.step, curve.low, curve.high, color=color, alpha=0.2)
+        else:  # one seed: its own curve
+            axes[0].plot(group_runs[0].steps, group_runs[0].returns, color=color, label=f"{label} (1)")
+        mine = episodes[episodes.label == label]
+        for _, seed_episodes in mine.groupby("seed"):
+            smoothed = _smoothed(seed_episodes["return"].to_numpy())
+            axes[1].plot(seed_episodes.episode, smoothed, color=color, lw=0.9, alpha=0.8)
+            axes[2].plot(seed_episodes.step, smoothed, color=color, lw=0.9, alpha=0.8)
+            fell = seed_episodes.fell.fillna(0).cumsum()
+            if seed_episodes.fell.notna().any():
+                axes[3].plot(seed_episodes.step, fell, color=color, lw=0.9, alpha=0.8)
+    for label, values in PUBLISHED.get(env, {}).items():
+        shown = {s: v for s, v in values.items() if s <= max(r.steps[-1] for g in labels.values() for r in g)}
+        if shown:
+            axes[0].scatter(list(shown), list(shown.values()), marker="x", color="k", zorder=5)
+            for step, value in shown.items():
+                axes[0].annotate(label.split()[0], (step, value), fontsize=7, xytext=(3, 3), textcoords="offset points")
+    axes[0].set(title=f"{env}: evaluation return, IQM and 95% CI", xlabel="env steps", ylabel="return")
+    axes[1].set(title=f"training return per episode (mean of {SMOOTH})", xlabel="training episode", ylabel="return")
+    axes[2].set(title="the same, against env steps", xlabel="env steps", ylabel="return")
+    axes[3].set(title="training episodes ended by a fall, cumulated", xlabel="env steps", ylabel="episodes")
+    axes[0].legend(fontsize=8)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m cbdpi.analysis", description=__doc__.splitlines()[0])
+    parser.add_argument("paths", nargs="+", help="run directories or folders holding them")
+    parser.add_argument("--out", type=Path, required=True, help="prefix: writes <out>.md and <out>_<env>.png")
+    parser.add_argument(
+        "--steps", action="append", default=[], help="env steps of the table's columns, e.g. ENV=25000,50000"
+    )
+    parser.add_argument("--reference", default="cbdpi", help="the label whose probability of improvement is shown")
+    args = parser.parse_args(argv)
+    try:
+        steps = dict(_parse_steps(value) for value in args.steps)
+    except ValueError as err:
+        parser.error(str(err))
+    try:
+        runs = load_runs(args.paths)
+    except NoRunsError as err:
+        print(f"cbdpi.analysis: error: {err}", file=sys.stderr)
+        return 2
+    episodes = episode_table(runs)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    for env, labels in group(runs).items():
+        plot_env(env, labels, episodes[episodes.env == env], Path(f"{args.out}_{env}.png"))
+    Path(f"{args.out}.md").write_text(format_tables(runs, steps, args.reference))
+    print(f"cbdpi.analysis: {len(runs)} runs; wrote {args.out}.md and {len(group(runs))} figure(s)", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

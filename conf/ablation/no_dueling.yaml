@@ -1,0 +1,3 @@
+# @package _global_
+# 4.3's ablation: a plain Q(s, a) MLP instead of the dueling head
+network: {dueling: false}
