@@ -79,29 +79,18 @@ def _cuda_ms(fn, repeats: int) -> float:
 
 def update_ms(out: Path, limit: int) -> dict:
     import torch
-    from tensordict import TensorDict
 
     from benchmarks.update_step import update_flops
     from cbdpi.algo.actor import DiscriminatorNetwork
     from cbdpi.algo.box import ActionBox
     from cbdpi.algo.critics import CriticEnsemble
     from cbdpi.algo.loss import CBDPILoss
+    from cbdpi.algo.reference import random_batch
     from cbdpi.algo.updater import CBDPIUpdater
     from cbdpi.algo.vae import ConditionalVAE
 
     nc, n, obs, act, hidden = 16, 512, 24, 4, 256
-    batch = TensorDict(
-        {
-            "observation": torch.randn(nc, n, obs),
-            "action": torch.rand(nc, n, act) * 2 - 1,
-            "next": {
-                "observation": torch.randn(nc, n, obs),
-                "reward": torch.randn(nc, n, 1),
-                "terminated": torch.rand(nc, n, 1) < 0.01,
-            },
-        },
-        [nc, n],
-    ).to("cuda")
+    batch = random_batch(nc, n, obs, act, terminated=0.01, device="cuda")
     gflop = update_flops(nc, n, obs, act, hidden)["total"] / 1e9
     result = {"gflop_per_update": round(gflop, 2), "gpu": torch.cuda.get_device_name()}
     size = 8192

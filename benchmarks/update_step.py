@@ -35,7 +35,7 @@ from cbdpi.algo.box import ActionBox
 from cbdpi.algo.choices import PRECISIONS
 from cbdpi.algo.critics import CriticEnsemble
 from cbdpi.algo.loss import CBDPILoss, draw_noise
-from cbdpi.algo.reference import reference_update
+from cbdpi.algo.reference import random_batch, reference_update
 from cbdpi.algo.updater import CBDPIUpdater
 from cbdpi.algo.vae import ConditionalVAE
 from cbdpi.builders import resolve_precision
@@ -152,18 +152,7 @@ def main():
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # stdout is the JSON line only
     tune_malloc()
     nc, n = args.critics, args.batch
-    batch = TensorDict(
-        {
-            "observation": torch.randn(nc, n, args.obs_dim),
-            "action": torch.rand(nc, n, args.action_dim) * 2 - 1,
-            "next": {
-                "observation": torch.randn(nc, n, args.obs_dim),
-                "reward": torch.randn(nc, n, 1),
-                "terminated": torch.rand(nc, n, 1) < 0.01,
-            },
-        },
-        [nc, n],
-    )
+    batch = random_batch(nc, n, args.obs_dim, args.action_dim, terminated=0.01)
     result = {
         "critics": nc,
         "batch": n,

@@ -73,8 +73,9 @@ def _commit(run: Run, summary: dict) -> str | None:
     return version[:7] + ("+dirty" if version.endswith("+dirty") else "") if version else None
 
 
-def run_table(runs: Sequence[Run]) -> pd.DataFrame:
-    """One row per run: env, label, seed, frames reached, seconds, updates, commit."""
+def run_table(runs: Sequence[Run], commits: dict[str, str] | None = None) -> pd.DataFrame:
+    """One row per run: env, label, seed, frames reached, seconds, updates, commit (``commits``:
+    label -> commit, for runs whose logs do not record it)."""
     rows = []
     for run in runs:
         summary = _summary(run)
@@ -87,7 +88,7 @@ def run_table(runs: Sequence[Run]) -> pd.DataFrame:
                 "seconds": summary.get("seconds"),
                 "updates": summary.get("updates"),
                 "finished": bool(summary) and not summary.get("interrupted", False),
-                "commit": _commit(run, summary),
+                "commit": _commit(run, summary) or (commits or {}).get(run.label),
                 "path": str(run.path),
             }
         )
@@ -187,9 +188,11 @@ def _grad_steps(table: pd.DataFrame) -> str:
     return "–" if done.empty else f"{(done['updates'] / done['frames']).median():.2f}"
 
 
-def format_tables(runs: Sequence[Run], steps: dict[str | None, list[int]], reference: str | None) -> str:
+def format_tables(
+    runs: Sequence[Run], steps: dict[str | None, list[int]], reference: str | None, commits: dict | None = None
+) -> str:
     """The markdown tables of every env (see the module docstring)."""
-    runs_df = run_table(runs)
+    runs_df = run_table(runs, commits)
     out = []
     for env, labels in group(runs).items():
         env_steps = steps.get(env) or steps.get(None) or sorted({int(s) for r in runs for s in r.steps[-1:]})
@@ -295,6 +298,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--steps", action="append", default=[], help="env steps of the table's columns, e.g. ENV=25000,50000"
     )
     parser.add_argument("--reference", default="cbdpi", help="the label whose probability of improvement is shown")
+    parser.add_argument(
+        "--commit",
+        action="append",
+        default=[],
+        metavar="LABEL:COMMIT",
+        help="the commit of a label's runs whose logs do not record it (repeatable)",
+    )
     args = parser.parse_args(argv)
     try:
         steps = dict(_parse_steps(value) for value in args.steps)
@@ -309,7 +319,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     for env, labels in group(runs).items():
         plot_env(env, labels, episodes[episodes.env == env], Path(f"{args.out}_{env}.png"))
-    Path(f"{args.out}.md").write_text(format_tables(runs, steps, args.reference))
+    commits = dict(item.rsplit(":", 1) for item in args.commit if ":" in item)
+    Path(f"{args.out}.md").write_text(format_tables(runs, steps, args.reference, commits))
     print(f"cbdpi.analysis: {len(runs)} runs; wrote {args.out}.md and {len(group(runs))} figure(s)", file=sys.stderr)
     return 0
 

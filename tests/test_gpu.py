@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from cbdpi.algo.loss import draw_noise
+from cbdpi.algo.reference import random_batch
 from cbdpi.builders import buffer_device, make_replay_buffer
 from conftest import TINY, compose_config, make_loss
 
@@ -25,21 +26,8 @@ def test_the_buffer_lives_on_the_host_unless_asked_for_the_runs_device():
 
 
 def _batch(nc, n, obs, act, device):
-    from tensordict import TensorDict
-
     torch.manual_seed(1)
-    return TensorDict(
-        {
-            "observation": torch.randn(nc, n, obs),
-            "action": torch.rand(nc, n, act) * 2 - 1,
-            "next": {
-                "observation": torch.randn(nc, n, obs),
-                "reward": torch.randn(nc, n, 1),
-                "terminated": torch.rand(nc, n, 1) < 0.3,
-            },
-        },
-        [nc, n],
-    ).to(device)
+    return random_batch(nc, n, obs, act, device=device)
 
 
 @pytest.mark.gpu

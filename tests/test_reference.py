@@ -8,7 +8,7 @@ import torch
 from tensordict import TensorDict
 
 from cbdpi.algo.loss import draw_noise
-from cbdpi.algo.reference import actor_tensors, critic_tensors, reference_update, vae_tensors
+from cbdpi.algo.reference import actor_tensors, critic_tensors, random_batch, reference_update, vae_tensors
 from cbdpi.algo.updater import CBDPIUpdater
 from conftest import make_loss
 
@@ -16,18 +16,7 @@ NC, N, OBS, ACT = 3, 8, 4, 2
 
 
 def _batch(nc=NC, n=N):
-    return TensorDict(
-        {
-            "observation": torch.randn(nc, n, OBS),
-            "action": torch.rand(nc, n, ACT) * 2 - 1,
-            "next": {
-                "observation": torch.randn(nc, n, OBS),
-                "reward": torch.randn(nc, n, 1),
-                "terminated": torch.rand(nc, n, 1) < 0.3,
-            },
-        },
-        [nc, n],
-    )
+    return random_batch(nc, n, OBS, ACT)
 
 
 @pytest.mark.parametrize("compile", [False, pytest.param(True, marks=pytest.mark.slow)], ids=["eager", "compiled"])

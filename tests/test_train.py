@@ -175,7 +175,12 @@ def test_compile_falls_back_to_eager_without_a_cpp_compiler(monkeypatch, capsys)
 def test_help_describes_the_main_settings(tmp_path):
     result = run_train(["--help"], tmp_path, timeout=120)
     assert result.returncode == 0
-    for setting in ("critics=16", "precision=fp32|bf16", "resume=RUN_DIR", "algo: cbdpi, crossq, sac, sac_zoo, td3, tqc"):
+    for setting in (
+        "critics=16",
+        "precision=fp32|bf16",
+        "resume=RUN_DIR",
+        "algo: cbdpi, crossq, sac, sac_zoo, td3, tqc",
+    ):
         assert setting in result.stdout, setting
 
 

@@ -14,10 +14,31 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 
 from cbdpi.algo.loss import CBDPILoss
 from cbdpi.algo.vae import LOG_VAR_MAX, LOG_VAR_MIN
+
+
+def random_batch(
+    num_critics: int, batch_size: int, obs_dim: int, action_dim: int, terminated: float = 0.3, device="cpu"
+) -> TensorDict:
+    """A batch of made-up transitions in the layout ``CBDPIUpdater.update`` reads, ``[Nc, N]``:
+    Gaussian observations and rewards, actions uniform in [-1, 1], a share ``terminated`` of
+    terminal next states. What the reference tests and the update benchmarks feed both paths."""
+    nc, n = num_critics, batch_size
+    return TensorDict(
+        {
+            "observation": torch.randn(nc, n, obs_dim),
+            "action": torch.rand(nc, n, action_dim) * 2 - 1,
+            "next": {
+                "observation": torch.randn(nc, n, obs_dim),
+                "reward": torch.randn(nc, n, 1),
+                "terminated": torch.rand(nc, n, 1) < terminated,
+            },
+        },
+        [nc, n],
+    ).to(device)
 
 
 def _mlp_tensors(net, i: int) -> dict[str, torch.Tensor]:

@@ -1,0 +1,76 @@
+"""cbdpi.analysis: rliable's statistics on hand-checkable scores, and the tables and figure data
+made from run directories."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from cbdpi import analysis
+from cbdpi.plot import load_runs
+
+
+def test_iqm_trims_a_quarter_from_each_end_and_its_interval_holds_it():
+    scores = np.array([[0.0], [1.0], [2.0], [3.0], [100.0]])  # 5 runs: trims one from each end
+    iqm, low, high = analysis.iqm_interval(scores, reps=500)
+    assert iqm == pytest.approx(2.0)
+    assert 0.0 <= low <= iqm <= high <= 100.0
+    three = np.array([[1.0], [2.0], [6.0]])  # 3 runs: int(0.75) = 0 trimmed, the mean
+    assert analysis.iqm_interval(three, reps=200)[0] == pytest.approx(3.0)
+
+
+def test_probability_of_improvement_on_separated_and_equal_scores():
+    high, low = np.array([[10.0], [11.0], [12.0]]), np.array([[0.0], [1.0], [2.0]])
+    assert analysis.probability_of_improvement(high, low, reps=200) == (1.0, 1.0, 1.0)
+    p, lo, hi = analysis.probability_of_improvement(low, low, reps=200)
+    assert p == pytest.approx(0.5) and lo <= 0.5 <= hi
+
+
+def _run(path: Path, algo: str, seed: int, returns, episodes=(), env="BipedalWalker-v3", code=None):
+    (path / ".hydra").mkdir(parents=True)
+    (path / "config.yaml").write_text(yaml.safe_dump({"algo": algo, "seed": seed, "env": {"name": env}}))
+    (path / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump([f"algo={algo}", f"seed={seed}"]))
+    steps = [25_000 * (i + 1) for i in range(len(returns))]
+    summary = {"eval_returns": [[s, r] for s, r in zip(steps, returns)], "frames": steps[-1], "seconds": 3600.0}
+    summary |= {"updates": steps[-1], "interrupted": False, "code_version": code}
+    (path / "summary.json").write_text(json.dumps(summary))
+    if episodes:
+        scalars = path / f"{algo}_{env}" / "scalars" / "train"
+        scalars.mkdir(parents=True)
+        (scalars / "episode_return.csv").write_text("".join(f"{s},{r}\n" for s, r, _ in episodes))
+        (scalars / "episode_terminated.csv").write_text("".join(f"{s},{f}\n" for s, _, f in episodes))
+
+
+def test_tables_give_iqm_cells_published_anchors_wall_time_and_improvement(tmp_path):
+    for seed, offset in enumerate((0.0, 10.0, 20.0)):
+        _run(tmp_path / "tqc" / str(seed), "tqc", seed, [100 + offset, 200 + offset], code="2bbee35" + "0" * 33)
+        _run(tmp_path / "cbdpi" / str(seed), "cbdpi", seed, [-100 + offset, -50 + offset])
+    runs = load_runs([tmp_path])
+    text = analysis.format_tables(runs, {None: [25_000, 50_000]}, "cbdpi", {"cbdpi": "a8dd596"})
+    rows = {line.split(" (`")[0].strip("| "): line for line in text.splitlines() if line.startswith("| ")}
+    # 3 seeds: the IQM is their mean; 1 h for 50k steps is 2 h per 100k; one gradient step per env step
+    assert rows["tqc"].startswith("| tqc (`2bbee35`) | 3 | 110 [")
+    assert "| 210 [" in rows["tqc"] and rows["tqc"].endswith("| 2.0 | 1.00 |")
+    assert rows["cbdpi"].startswith("| cbdpi (`a8dd596`) | 3 | -90 [")  # the commit given for runs that lack it
+    assert "| tqc (zoo agent): published, not measured here | 1 | – | 240 | – | – |" in text
+    assert "| tqc | 0.00 [0.00, 0.00] | 0.00 [0.00, 0.00] |" in text  # every cbdpi run below every tqc run
+
+
+def test_episode_table_numbers_episodes_and_marks_falls(tmp_path):
+    episodes = [(100, -120.0, 1.0), (1700, -30.0, 0.0), (1800, -110.0, 1.0)]
+    _run(tmp_path / "sac" / "0", "sac", 0, [1.0], episodes)
+    table = analysis.episode_table(load_runs([tmp_path]))
+    assert list(table.episode) == [1, 2, 3] and list(table.step) == [100, 1700, 1800]
+    assert list(table.fell) == [1.0, 0.0, 1.0] and table.fell.cumsum().iloc[-1] == 2
+
+
+def test_the_command_writes_the_table_and_a_figure_per_env(tmp_path):
+    for seed in range(2):
+        _run(tmp_path / "runs" / "td3" / str(seed), "td3", seed, [0.0, 10.0 * seed])
+    out = tmp_path / "out" / "peers"
+    assert analysis.main([str(tmp_path / "runs"), "--out", str(out), "--steps", "50000"]) == 0
+    assert "| td3 (`" in Path(f"{out}.md").read_text()
+    assert Path(f"{out}_BipedalWalker-v3.png").stat().st_size > 0
+    assert analysis.main([str(tmp_path / "empty"), "--out", str(out)]) == 2
