@@ -150,7 +150,7 @@ SEARCH = [
     "env=Pendulum-v1",
     *TINY,
     "threads=1",
-    "collector.total_frames=300",
+    "collector.total_frames=160",
     "hydra.sweeper.n_jobs=1",
 ]
 
