@@ -88,7 +88,10 @@ def main(cfg: DictConfig) -> float:
 
 def _saved_objective(run_dir: str) -> float | None:
     path = os.path.join(run_dir, "summary.json")
-    return json.load(open(path)).get("objective") if os.path.isfile(path) else None
+    if not os.path.isfile(path):
+        return None
+    with open(path) as f:
+        return json.load(f).get("objective")
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ from torchrl.envs import EnvBase
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 
+from cbdpi.algo.choices import BASELINE_SECTIONS
 from cbdpi.baselines.networks import env_dims, mlp, q_network, tanh_gaussian_actor
 from cbdpi.baselines.updater import ActorCriticUpdater, Phase, zero_step
 
@@ -31,7 +32,7 @@ def make_sac_agent(cfg, env: EnvBase, device: torch.device | str = "cpu", loss_c
     """The acting policy and the ``SACLoss`` around it (``loss_class``: ``TQCLoss`` for TQC, with
     its own ``loss_kwargs``), sized from the env's specs, on ``device``. The actor's parameters
     are the loss's ``actor_network_params``: updates show in the acting policy."""
-    section = cfg.tqc if loss_class is not SACLoss else cfg.sac
+    section = cfg[BASELINE_SECTIONS[cfg.algo]]  # sac for algo=sac and sac_zoo, tqc for TQC
     obs_dim, action_dim = env_dims(env)
     body = mlp(obs_dim, 2 * action_dim, section.hidden, device)
     actor = tanh_gaussian_actor(env, body, section.scale_lb, device)
@@ -51,12 +52,13 @@ def make_sac_agent(cfg, env: EnvBase, device: torch.device | str = "cpu", loss_c
     return actor, loss
 
 
-def make_sac_updater(cfg, loss: SACLoss, section=None) -> ActorCriticUpdater:
+def make_sac_updater(cfg, loss: SACLoss) -> ActorCriticUpdater:
     """Each update: one backward of the three losses (the actor loss reads detached critic
     parameters, the critic target is computed without gradient, the alpha loss reads a detached
     log-prob, so each optimiser gets its own loss's gradient), an Adam step each, then a Polyak
     step of the target critics."""
-    section = section or cfg.sac
+    name = BASELINE_SECTIONS[cfg.algo]
+    section = cfg[name]
     lr = section.lr
     actor_params = list(loss.actor_network_params.values(True, True))
     optimizers = {
@@ -72,7 +74,7 @@ def make_sac_updater(cfg, loss: SACLoss, section=None) -> ActorCriticUpdater:
         target_updater.step()
         return {key: loss_td[key].detach() for key in METRICS}
 
-    hint = f"lower {'tqc' if section is not cfg.sac else 'sac'}.lr or check rewards/observations for NaN"
+    hint = f"lower {name}.lr or check rewards/observations for NaN"
     return ActorCriticUpdater(
         loss,
         [Phase("sac", step)],

@@ -25,4 +25,4 @@ def make_tqc_agent(cfg, env: EnvBase, device: torch.device | str = "cpu"):
 
 
 def make_tqc_updater(cfg, loss: TQCLoss):
-    return make_sac_updater(cfg, loss, cfg.tqc)
+    return make_sac_updater(cfg, loss)
