@@ -1,6 +1,9 @@
 # @package _global_
 # A hyper-parameter study of CBDPI with Hydra's Optuna sweeper (TPE), over the settings the paper
-# leaves open or names as untuned:
+# leaves open or names as untuned, at a cost that fits a 2-core machine: the structural settings
+# (critics, batch size, gradient steps) up to the env file's 4 x 256 x 10, whose trials take ~10
+# minutes of one core (8 critics x 512 x 10 took ~30); trials run two at a time, each pair as long
+# as its slower trial:
 #   python train.py -m hydra/sweeper=optuna +search=cbdpi env=Pendulum-v1 hydra/launcher=joblib hydra.launcher.n_jobs=2
 # The objective is the mean of a run's evaluation returns (summary.json's "objective": the area
 # under its evaluation curve, which rewards learning early as well as well). The study lives in
@@ -10,7 +13,7 @@ defaults:
   - override /hydra/sweeper: optuna
 resume: auto
 threads: 1
-collector: {total_frames: 6000}   # Pendulum: ~10 min a trial on one core
+collector: {total_frames: 5000}   # Pendulum: 4-10 min a trial on one core (docs/results.md)
 eval: {interval: 1000, episodes: 5}
 checkpoint: {interval: 2000}
 hydra:
@@ -29,9 +32,9 @@ hydra:
       loss.rho: tag(log, interval(1, 100))
       loss.alpha: interval(0.05, 1.0)
       loss.actor_lambda: interval(0.02, 0.5)
-      critics: choice(2, 4, 8)
-      replay_buffer.batch_size: choice(128, 256, 512)
+      critics: choice(2, 4)
+      replay_buffer.batch_size: choice(128, 256)
       optim.critic_lr: tag(log, interval(3e-5, 1e-3))
       optim.actor_lr: tag(log, interval(3e-5, 1e-3))
       loss.gamma: choice(0.95, 0.98, 0.99)
-      schedule.critic_gradient_steps: choice(5, 10, 20)
+      schedule.critic_gradient_steps: choice(5, 10)
