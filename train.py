@@ -20,10 +20,16 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from cbdpi.config import discard_new_directories, discard_resume_subdir
+from cbdpi.command_line import check_command_line
 from cbdpi.errors import ConfigError, NonFiniteLossError
-from cbdpi.run_dir import RunFinished
-from cbdpi.validation import auto_resume_config, check_command_line, resume_config
+from cbdpi.run_dir import (
+    RunFinished,
+    auto_resume_config,
+    discard_new_directories,
+    discard_resume_subdir,
+    resume_config,
+)
+from cbdpi.runtime import EXIT_STOPPED
 
 # hydra.run.dir of a resumed run is the run's own directory (conf/config.yaml), and Hydra's
 # bookkeeping of the resume goes to .hydra/resume-<time>, so the original .hydra/ stays intact;
@@ -47,7 +53,7 @@ CONFIG_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "conf")
 
 @hydra.main(config_path="conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> float:
-    from cbdpi.run import EXIT_STOPPED, train  # torch and TorchRL load here, after the command line's check
+    from cbdpi.run import train  # torch and TorchRL load here, after the command line's check
 
     hydra_cfg = HydraConfig.get()
     resuming = cfg.resume not in (None, "auto")

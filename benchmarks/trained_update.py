@@ -39,22 +39,12 @@ def denormal_counts(state) -> tuple[int, int]:
 
 
 def time_updates(run_dir: str, flush: bool, threads: int, updates: int) -> dict:
-    from omegaconf import OmegaConf
-
-    from cbdpi.builders import make_agent, make_env, make_replay_buffer, make_updater
-    from cbdpi.checkpoint import load_checkpoint
+    from cbdpi.checkpoint import load_run_agent
     from cbdpi.machine import tune_cpu, tune_malloc
 
     tune_cpu() if flush else tune_malloc()  # before torch's first multi-threaded operation
     torch.set_num_threads(threads)
-    cfg = OmegaConf.load(f"{run_dir}/config.yaml")
-    env = make_env(cfg.env, cfg.seed)
-    _, loss = make_agent(cfg, env)
-    updater = make_updater(cfg, loss)
-    replay_buffer = make_replay_buffer(cfg, None, env)
-    saved = load_checkpoint(run_dir, replay_buffer, setting=repr(run_dir))
-    loss.load_state_dict(saved["loss"])
-    updater.load_state_dict(saved["updater"])
+    _, _, _, updater, replay_buffer, saved = load_run_agent(run_dir, compile=None, with_buffer=True)
     torch.manual_seed(0)  # the same batches in every child
     batches = [updater.sample(replay_buffer) for _ in range(updates + 1)]
     updater.update(batches[0])  # compiles

@@ -32,7 +32,7 @@ from torchrl.data import Bounded
 
 from cbdpi.algo.actor import DiscriminatorActor, DiscriminatorNetwork
 from cbdpi.algo.box import ActionBox
-from cbdpi.algo.choices import PRECISIONS
+from cbdpi.algo.config import Precision
 from cbdpi.algo.critics import CriticEnsemble
 from cbdpi.algo.loss import CBDPILoss, draw_noise
 from cbdpi.algo.reference import random_batch, reference_update
@@ -146,7 +146,9 @@ def main():
     parser.add_argument("--hidden", type=int, default=256)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--loop-repeats", type=int, default=2)
-    parser.add_argument("--precision", choices=PRECISIONS, default=None, help="default: bf16 where supported")
+    parser.add_argument(
+        "--precision", choices=[p.value for p in Precision], default=None, help="default: bf16 where supported"
+    )
     args = parser.parse_args()
     precision = resolve_precision(args.precision or ("bf16" if bf16_supported(torch.device("cpu")) else "fp32"))
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # stdout is the JSON line only

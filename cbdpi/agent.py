@@ -30,8 +30,10 @@ from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 
 from cbdpi.builders import make_agent, make_replay_buffer, make_updater, resolve_device
+from cbdpi.command_line import compose_checked
+from cbdpi.config import validate_config
+from cbdpi.counters import learning_begun
 from cbdpi.machine import seed_everything, tune_cpu
-from cbdpi.validation import compose_checked, validate_config
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 
@@ -53,14 +55,27 @@ class CBDPIAgent:
     updater: object  # CBDPIUpdater (or a baseline's ActorCriticUpdater): sample(buffer), update(batch)
     replay_buffer: TensorDictReplayBuffer
 
-    def ready(self) -> bool:
-        """Whether the buffer holds a batch and the warm-up (``collector.init_random_frames``) is over."""
-        have = len(self.replay_buffer)
-        return have >= self.updater.batch_size and have >= self.cfg.collector.init_random_frames
+    def ready(self, frames: int | None = None) -> bool:
+        """Whether updates run, by train.py's rule (``cbdpi.counters.learning_begun``): the
+        warm-up (``collector.init_random_frames``) is over and the buffer holds a batch.
+        ``frames``: env steps collected so far (default: what the buffer holds, the same until it
+        wraps around)."""
+        stored = len(self.replay_buffer)
+        frames = stored if frames is None else frames
+        return learning_begun(frames, stored, self.cfg.collector.init_random_frames, self.updater.batch_size)
 
     def update(self) -> TensorDict:
         """One update on a batch sampled from ``replay_buffer`` (Algorithm 1 for CBDPI); its metrics."""
         return self.updater.update(self.updater.sample(self.replay_buffer))
+
+
+def prepare_process(cfg: DictConfig) -> None:
+    """What every run does before building anything, ``train.py``'s and the Python API's alike:
+    the configuration's checks (a ``ConfigError`` whose one line train.py prints), the process's
+    CPU settings, the seeds and the thread count."""
+    validate_config(cfg)
+    tune_cpu()
+    seed_everything(cfg.seed, cfg.threads)
 
 
 def make_cbdpi(
@@ -70,9 +85,7 @@ def make_cbdpi(
     (e.g. ``["env=Pendulum-v1", "critics=8"]``; ``env=...`` picks an env file's hyper-parameters,
     the env itself is ``env``). ``device``: default the configuration's (``auto``)."""
     cfg = compose_config(overrides)
-    validate_config(cfg)  # train.py's checks: the same ConfigError, whose message train.py prints
-    tune_cpu()
-    seed_everything(cfg.seed, cfg.threads)  # as train.py seeds a run before building it
+    prepare_process(cfg)
     actor, loss = make_agent(cfg, env, resolve_device(device or cfg.device))
     updater = make_updater(cfg, loss)
     return CBDPIAgent(cfg, actor, loss, updater, make_replay_buffer(cfg, scratch_dir))

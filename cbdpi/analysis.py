@@ -246,18 +246,25 @@ def _smoothed(values: np.ndarray, window: int = SMOOTH) -> np.ndarray:
 
 
 def plot_env(env: str, labels: dict[str, list[Run]], episodes: pd.DataFrame, path: Path) -> None:
-    """The four panels of one env (module docstring)."""
-    import matplotlib
+    """``env_figure`` saved as a PNG at ``path``."""
+    fig = env_figure(env, labels, episodes)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 4, figsize=(22, 4.8))
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+def env_figure(env: str, labels: dict[str, list[Run]], episodes: pd.DataFrame, reps: int = 500):
+    """The four panels of one env (module docstring), as a matplotlib ``Figure``."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(22, 4.8))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 4)
+    colors = [f"C{i}" for i in range(10)]
     for index, (label, group_runs) in enumerate(labels.items()):
         color = colors[index % len(colors)]
         grid = np.unique(np.concatenate([run.steps for run in group_runs]))
-        curve = iqm_curve(group_runs, grid, reps=500)
+        curve = iqm_curve(group_runs, grid, reps=reps)
         if len(curve):
             axes[0].plot(curve.step, curve.iqm, color=color, label=f"{label} ({len(group_runs)})")
             axes[0].fill_between(curve.step, curve.low, curve.high, color=color, alpha=0.2)
@@ -285,9 +292,7 @@ def plot_env(env: str, labels: dict[str, list[Run]], episodes: pd.DataFrame, pat
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    return fig
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -5,12 +5,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import importlib
 import os
 import shutil
 import sys
 
+import gymnasium
 import torch
 from omegaconf import OmegaConf
 from torchrl.collectors import Collector
@@ -29,7 +31,7 @@ from torchrl.envs import (
     StepCounter,
     TransformedEnv,
 )
-from torchrl.envs.libs.gym import GymWrapper
+from torchrl.envs.libs.gym import GymEnv, GymWrapper
 from torchrl.envs.utils import ExplorationType
 from torchrl.record.loggers import get_logger
 
@@ -39,7 +41,7 @@ from cbdpi.algo.critics import CriticEnsemble
 from cbdpi.algo.loss import CBDPILoss
 from cbdpi.algo.updater import CBDPIUpdater
 from cbdpi.algo.vae import ConditionalVAE
-from cbdpi.baselines import BASELINES
+from cbdpi.baselines.registry import BASELINES
 from cbdpi.env_state import EpisodeReplay, NewWorldPerEpisode, carries_state_across_episodes
 from cbdpi.errors import ConfigError, first_line
 from cbdpi.machine import bf16_supported, compile_available
@@ -54,28 +56,36 @@ def _env_constructor(path: str):
 
 
 def make_base_env(env_cfg, device="cpu") -> EnvBase:
-    """The raw TorchRL env: ``env.constructor(env.name, **env.kwargs)`` (default ``GymEnv``)."""
+    """The raw TorchRL env: ``env.constructor(env.name, **env.kwargs)`` (default ``GymEnv``), or,
+    where it gets a new world per episode, TorchRL's ``GymWrapper`` around
+    ``NewWorldPerEpisode(gymnasium.make(env.name, **env.kwargs))``."""
     constructor = _env_constructor(env_cfg.constructor)
     kwargs = dict(env_cfg.get("kwargs") or {})
     try:
-        env = constructor(env_cfg.name, device=device, **kwargs)
+        if new_world_per_episode(env_cfg, constructor, kwargs):
+            env = GymWrapper(NewWorldPerEpisode(gymnasium.make(env_cfg.name, **kwargs)), device=device)
+        else:
+            env = constructor(env_cfg.name, device=device, **kwargs)
+    except ConfigError:
+        raise
     except Exception as err:  # gymnasium raises several types; all mean "cannot make this env"
         raise ConfigError(f"env.name={env_cfg.name!r}: cannot create this environment ({first_line(err)})") from None
     check_action_spec(env.action_spec, f"env.name={env_cfg.name!r}")
-    if new_world_per_episode(env_cfg, env):
-        env._env = NewWorldPerEpisode(env._env)  # GymWrapper's simulator; it reads no other copy
     return env
 
 
-def new_world_per_episode(env_cfg, env: EnvBase) -> bool:
+def new_world_per_episode(env_cfg, constructor, kwargs: dict) -> bool:
     """``env.new_world_per_episode``: true, false, or auto: true for Gymnasium's Box2D envs unless
-    they render (closing a rendering Box2D env quits pygame, which would restart every episode)."""
+    they render (closing a rendering Box2D env quits pygame, which would restart every episode).
+    Only a single Gymnasium env made by name (``GymEnv``) can be rebuilt at each reset."""
     setting = env_cfg.get("new_world_per_episode", "auto")  # its values: validate_config
-    gym_env = getattr(env, "_env", None) if isinstance(env, GymWrapper) else None
-    rebuildable = gym_env is not None and getattr(gym_env, "spec", None) is not None and not env._is_batched
+    spec = None
+    if constructor is GymEnv and "num_envs" not in kwargs:
+        with contextlib.suppress(gymnasium.error.Error):
+            spec = gymnasium.spec(env_cfg.name)
     if setting == "auto":
-        return rebuildable and carries_state_across_episodes(gym_env) and gym_env.unwrapped.render_mode is None
-    if setting and not rebuildable:
+        return spec is not None and carries_state_across_episodes(spec) and kwargs.get("render_mode") is None
+    if setting and spec is None:
         raise ConfigError(
             f"env.new_world_per_episode=true: env.name={env_cfg.name!r} is not a single Gymnasium env "
             "made by name (GymEnv), so it cannot be rebuilt at each reset"

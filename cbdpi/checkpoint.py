@@ -27,9 +27,11 @@ from __future__ import annotations
 import os
 import random
 import shutil
+from typing import NamedTuple
 
 import numpy as np
 import torch
+from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
 
 from cbdpi.errors import ConfigError, first_line
@@ -151,6 +153,59 @@ def load_checkpoint(run_dir: str, replay_buffer=None, setting: str | None = None
     if not isinstance(state, dict) or "frames" not in state:
         raise ConfigError(f"{setting}: {folder} is not a cbdpi checkpoint")
     return state
+
+
+def restore_learning(run_dir: str, loss, updater, replay_buffer=None, setting: str | None = None) -> dict:
+    """Load the newest checkpoint of ``run_dir`` into ``loss`` and ``updater`` (and its rows into
+    ``replay_buffer``); the saved state (frames, counters, env, RNG). The one way any part of
+    cbdpi restores an agent: a resumed run, a replayed evaluation, a benchmark of a trained state."""
+    state = load_checkpoint(run_dir, replay_buffer, setting)
+    loss.load_state_dict(state["loss"])
+    updater.load_state_dict(state["updater"])
+    return state
+
+
+class RestoredAgent(NamedTuple):
+    cfg: DictConfig  # the run's config.yaml (with compile as asked)
+    actor: torch.nn.Module
+    loss: torch.nn.Module
+    updater: object
+    replay_buffer: object | None  # the buffer's rows, where asked for
+    state: dict  # the checkpoint (frames, counters, ...)
+
+
+def load_run_agent(run_dir: str, *, compile: bool | None = False, with_buffer: bool = False) -> RestoredAgent:
+    """The agent of ``run_dir``'s newest checkpoint, rebuilt on the CPU from the run's own
+    ``config.yaml`` (``compile``: whether its updates are compiled, None: as the run was;
+    ``with_buffer``: its replay buffer too). A ``ConfigError`` naming the directory where it is not a run, holds no
+    checkpoint, or holds one of another configuration."""
+    from cbdpi.builders import make_agent, make_env, make_replay_buffer, make_updater
+
+    config = os.path.join(run_dir, "config.yaml")
+    if not os.path.isfile(config):
+        raise ConfigError(f"{run_dir!r}: no config.yaml there: not a run directory")
+    folder = latest_checkpoint(run_dir)
+    if folder is None:
+        raise ConfigError(f"{run_dir!r}: no checkpoint (checkpoints/LATEST is missing)")
+    cfg = OmegaConf.load(config)
+    missing = [key for key in ("seed", "env", "eval.episodes") if OmegaConf.select(cfg, key) is None]
+    if missing:
+        raise ConfigError(f"{run_dir!r}: its config.yaml has no {', '.join(missing)}: not a cbdpi run's configuration")
+    if compile is not None:
+        cfg = OmegaConf.merge(cfg, {"compile": compile})
+    env = make_env(cfg.env, cfg.seed, num_envs=1)  # for the specs
+    try:
+        actor, loss = make_agent(cfg, env)
+        updater = make_updater(cfg, loss)
+        replay_buffer = make_replay_buffer(cfg, None, env) if with_buffer else None
+        state = restore_learning(run_dir, loss, updater, replay_buffer, setting=repr(run_dir))
+    except ConfigError:
+        raise
+    except Exception as err:  # a checkpoint of another configuration
+        raise ConfigError(f"{run_dir!r}: cannot load {folder} ({first_line(err)})") from None
+    finally:
+        env.close()
+    return RestoredAgent(cfg, actor, loss, updater, replay_buffer, state)
 
 
 def rewind_csv_logs(log_dir: str, frames: int) -> None:

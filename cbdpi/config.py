@@ -1,25 +1,57 @@
-"""The configuration's schema: Hydra structured configs, so that OmegaConf itself rejects a value
-of the wrong type (``loss.num_greedy_samples=1.5``, ``replay_buffer.batch_size=big``) while
-composing; and the Hydra callback that lets a rejected run remove the directories Hydra made.
+"""The configuration's root: the schema (Hydra structured configs, so that OmegaConf itself
+rejects a value of the wrong type or a choice that is not one, e.g. ``loss.num_greedy_samples=1.5``
+or ``loss.greedy_q=max``, while composing), every choice as an Enum, and the range checks types
+cannot express (``validate_config``), each failure one ``ConfigError`` line naming the setting.
+The run's sections live here; each algorithm's sections, choices and ranges next to it
+(``cbdpi/algo/config.py`` for CBDPI, ``cbdpi/baselines/config.py`` for the peers).
 
 The schema gives types only; the values live in ``conf/`` (``config.yaml`` extends the schema
-through its defaults list: ``- base_config``). Ranges and choices that types cannot express are
-checked by ``cbdpi.validation.validate_config``.
+through its defaults list: ``- base_config``). Free of torch: ``train.py`` checks a command line
+against it before torch loads (``cbdpi.command_line``).
 """
 
 from __future__ import annotations
 
-import logging
-import os
-import shutil
+import re
+import typing
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from enum import Enum, StrEnum
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
-from hydra.experimental.callback import Callback
-from omegaconf import MISSING, DictConfig, open_dict
+from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException, ValidationError
 
-from cbdpi.run_dir import LOCK_FILE
+from cbdpi.algo.config import (
+    ActorConfig,
+    LossConfig,
+    NetworkConfig,
+    OptimConfig,
+    Precision,
+    ScheduleConfig,
+    VAEConfig,
+    validate_cbdpi_sections,
+)
+from cbdpi.baselines.config import (
+    BASELINE_SECTIONS,
+    CrossQConfig,
+    SACConfig,
+    TD3Config,
+    TQCConfig,
+    validate_baseline_section,
+)
+from cbdpi.errors import ConfigError, require
+
+
+class LoggerBackend(StrEnum):  # logger.backend
+    csv = "csv"
+    wandb = "wandb"
+    tensorboard = "tensorboard"
+    none = "none"
+
+
+ALGOS = ("cbdpi", *BASELINE_SECTIONS)  # algo: the config group conf/algo/
 
 
 @dataclass
@@ -51,59 +83,6 @@ class ReplayBufferConfig:
 
 
 @dataclass
-class ScheduleConfig:
-    updates_per_batch: int = MISSING
-    training_iterations: int = MISSING
-    critic_gradient_steps: int = MISSING
-    actor_gradient_steps: int = MISSING
-    vae_gradient_steps: int = MISSING
-    actor_update: str = MISSING
-
-
-@dataclass
-class OptimConfig:
-    critic_lr: float = MISSING
-    actor_lr: float = MISSING
-    vae_lr: float = MISSING
-
-
-@dataclass
-class NetworkConfig:
-    critic_hidden: list[int] = MISSING
-    actor_hidden: list[int] = MISSING
-    vae_hidden: list[int] = MISSING
-    vae_latent: int = MISSING
-    dueling: bool = MISSING
-
-
-@dataclass
-class LossConfig:
-    alpha: float = MISSING
-    gamma: float = MISSING
-    actor_lambda: float = MISSING
-    rho: float = MISSING
-    num_greedy_samples: int = MISSING
-    num_vae_samples: int = MISSING
-    greedy_q: str = MISSING
-    stabilize: bool = MISSING
-    clip_actor_targets: bool = MISSING
-
-
-@dataclass
-class ActorConfig:
-    kind: str = MISSING
-    num_candidates: int = MISSING
-    on_reject: str = MISSING
-
-
-@dataclass
-class VAEConfig:
-    kl_reduction: str = MISSING
-    clip_actions: bool = MISSING
-    latent_clip: float | None = None
-
-
-@dataclass
 class WandbConfig:
     mode: str = MISSING
     project: str = MISSING
@@ -112,7 +91,7 @@ class WandbConfig:
 
 @dataclass
 class LoggerConfig:
-    backend: str = MISSING
+    backend: LoggerBackend = MISSING
     exp_name: str = MISSING
     log_interval: int = MISSING
     wandb: WandbConfig = field(default_factory=WandbConfig)
@@ -130,53 +109,6 @@ class CheckpointConfig:
 
 
 @dataclass
-class SACConfig:
-    hidden: list[int] = MISSING
-    lr: float = MISSING
-    gamma: float = MISSING
-    tau: float = MISSING
-    init_alpha: float = MISSING
-    target_entropy: Any = MISSING  # "auto" or a number (OmegaConf 2.3 has no Union[str, float])
-    num_qvalue_nets: int = MISSING
-    scale_lb: float = MISSING
-
-
-@dataclass
-class TQCConfig(SACConfig):
-    num_quantiles: int = MISSING
-    drop_per_net: int = MISSING  # top quantiles dropped from the pooled target, per critic
-
-
-@dataclass
-class TD3Config:
-    hidden: list[int] = MISSING
-    lr: float = MISSING
-    gamma: float = MISSING
-    tau: float = MISSING
-    num_qvalue_nets: int = MISSING
-    exploration_noise: float = MISSING  # std of the Gaussian added to actions, in half-widths of the box
-    policy_noise: float = MISSING  # target policy smoothing (half-widths)
-    noise_clip: float = MISSING
-    policy_delay: int = MISSING
-
-
-@dataclass
-class CrossQConfig:
-    actor_hidden: list[int] = MISSING
-    critic_hidden: list[int] = MISSING
-    lr: float = MISSING
-    adam_betas: list[float] = MISSING
-    gamma: float = MISSING
-    init_alpha: float = MISSING
-    target_entropy: Any = MISSING
-    num_qvalue_nets: int = MISSING
-    policy_delay: int = MISSING
-    scale_lb: float = MISSING
-    renorm_momentum: float = MISSING
-    renorm_warmup: int = MISSING  # training passes of a layer before batch renormalisation starts
-
-
-@dataclass
 class Config:
     algo: str = MISSING  # set by the algo group (conf/algo/)
     critics: int = MISSING
@@ -184,7 +116,7 @@ class Config:
     compile: bool = MISSING
     threads: int | None = None
     device: str = MISSING
-    precision: str = MISSING
+    precision: Precision = MISSING
     resume: str | None = None
     env: EnvConfig = field(default_factory=EnvConfig)
     collector: CollectorConfig = field(default_factory=CollectorConfig)
@@ -208,90 +140,163 @@ class Config:
 ConfigStore.instance().store(name="base_config", node=Config)
 
 
-# Hydra's bookkeeping in a run directory: what a run that was rejected at start holds, and so
-# what removing it loses nothing of.
-HYDRA_FILES = {"config.yaml", "hydra.yaml", "overrides.yaml"}
-
-# directory -> the outermost directory Hydra will create for it (itself or a parent), for each
-# directory of this run that did not exist before Hydra started it
-_created: dict[str, str] = {}
-
-
-def _note_if_new(path: str) -> None:
-    path = os.path.abspath(path)
-    outermost = None
-    probe = path
-    while not os.path.exists(probe):
-        outermost, probe = probe, os.path.dirname(probe)
-    if outermost is not None:
-        _created.setdefault(path, outermost)
-
-
-class NoteNewDirectories(Callback):
-    """Hydra calls ``on_run_start`` after composing the configuration and before it creates the
-    run directory: note which of the run's directories (``hydra.run.dir``, its
-    ``hydra.output_subdir``) this process is about to create, for ``discard_new_directories``."""
-
-    def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
-        run_dir = str(config.hydra.run.dir)  # resolving caches ${now:}: Hydra then gets the same path
-        _note_if_new(run_dir)
-        # output_subdir reads the run's directory (train.py's hydra_subdir resolver), which Hydra
-        # sets a moment later to this same value
-        with open_dict(config.hydra.runtime):
-            config.hydra.runtime.output_dir = os.path.abspath(run_dir)
-        if config.hydra.output_subdir is not None:
-            _note_if_new(os.path.join(run_dir, str(config.hydra.output_subdir)))
+def schema_type(setting: str):
+    """The type the schema gives ``setting`` (``"loss.rho"``, ``"network.critic_hidden[0]"``), or
+    None where the schema does not know it."""
+    annotation = Config
+    for part in re.findall(r"[^.\[\]]+|\[\d+\]", setting):
+        annotation = _without_none(annotation)
+        if part.startswith("["):
+            args = typing.get_args(annotation)
+            annotation = args[0] if typing.get_origin(annotation) is list and args else None
+        elif isinstance(annotation, type) and hasattr(annotation, "__dataclass_fields__"):
+            annotation = typing.get_type_hints(annotation).get(part)
+        else:
+            return None
+        if annotation is None:
+            return None
+    return annotation
 
 
-def discard_new_directories(run_dir: str, log_name: str) -> None:
-    """Remove what Hydra created for a run rejected at start: the run directory if this process
-    created it and it holds nothing but Hydra's bookkeeping (the output subdir with
-    ``HYDRA_FILES``, the job's log ``log_name``, the run's lock file); else only the output subdirs this process
-    created (a resumed run's ``.hydra/resume-<date>``). A directory that existed before, or that
-    holds anything else, is left as it is."""
-    run_dir = os.path.abspath(run_dir)
-    subdirs = [path for path in _created if path.startswith(run_dir + os.sep)]
-    if not all(_holds_only(path, HYDRA_FILES) for path in subdirs):
-        return
-    if run_dir in _created:
-        created = {log_name, LOCK_FILE} | {os.path.relpath(p, run_dir).split(os.sep)[0] for p in subdirs}
-        if _holds_only(run_dir, created):
-            _close_file_logs(run_dir)
-            shutil.rmtree(run_dir)
-            _remove_empty_parents(run_dir, _created[run_dir])
-        return
-    for path in subdirs:
-        shutil.rmtree(path)
-        _remove_empty_parents(path, _created[path])
+def _without_none(annotation):
+    args = [a for a in typing.get_args(annotation) if a is not type(None)]
+    is_optional = len(args) == 1 and type(None) in typing.get_args(annotation)
+    return args[0] if is_optional else annotation
 
 
-def discard_resume_subdir(run_dir: str, output_subdir: str | None) -> None:
-    """Remove the ``.hydra/resume-<time>`` folder Hydra made for a multirun job that continued
-    nothing (a finished run, a rejected configuration): in a multirun, Hydra makes a job's
-    directories before any callback sees them, so ``discard_new_directories`` cannot know them."""
-    if not output_subdir or not os.path.basename(str(output_subdir)).startswith("resume-"):
-        return
-    path = os.path.join(run_dir, str(output_subdir))
-    if _holds_only(path, HYDRA_FILES):
-        shutil.rmtree(path)
+_NOUNS = {bool: "true or false", int: "an integer", float: "a number", str: "a string"}
 
 
-def _holds_only(path: str, names: set[str]) -> bool:
-    return os.path.isdir(path) and set(os.listdir(path)) <= names
+def _noun(annotation) -> str | None:
+    inner = _without_none(annotation)
+    if inner in _NOUNS:
+        noun = _NOUNS[inner]
+    elif isinstance(inner, type) and issubclass(inner, Enum):
+        noun = "one of " + ", ".join(member.value for member in inner)
+    elif typing.get_origin(inner) is list and typing.get_args(inner):
+        element = _NOUNS.get(typing.get_args(inner)[0], "values")
+        noun = "a list of " + {"an integer": "integers", "a number": "numbers", "a string": "strings"}.get(
+            element, element
+        )
+    elif typing.get_origin(inner) is dict:
+        noun = "a mapping"
+    else:
+        return None
+    return noun if inner is annotation else f"null or {noun}"
 
 
-def _remove_empty_parents(path: str, outermost: str) -> None:
-    while path != outermost:
-        path = os.path.dirname(path)
-        try:
-            os.rmdir(path)  # only if empty: another run may have put something there meanwhile
-        except OSError:
-            return
+def omegaconf_error_message(err: OmegaConfBaseException, given: Mapping | None = None) -> str:
+    """OmegaConf's (multi-line) error as one line naming the setting: ``setting=value: reason``.
+    ``given`` maps settings to the values the command line gave them (OmegaConf's error holds the
+    converted part only, e.g. one element of a list)."""
+    key = err.full_key or str(err.key or "")
+    setting = re.sub(r"\[\d+\]$", "", key)
+    if given is not None and setting in given:
+        key, value = setting, given[setting]
+    elif err.value is None and err.child_node is not None:  # e.g. an interpolation that cannot resolve
+        value = err.child_node._value()
+    else:
+        value = err.value
+    if isinstance(err, ValidationError) and (noun := _noun(schema_type(key))) is not None:
+        return f"{key}={value!r}: must be {noun}"
+    if isinstance(err, ConfigKeyError | ConfigAttributeError):
+        parent = schema_type(key.rpartition(".")[0]) if "." in key else Config
+        if hasattr(parent, "__dataclass_fields__"):
+            return f"{key}={value!r}: no such setting (python train.py --cfg job lists them)"
+        return f"{key}={value!r}: not set yet; +{key}=... adds it"
+    first_line = (err.msg or str(err)).strip().splitlines()[0]
+    return f"{key}={value!r}: {first_line}"
 
 
-def _close_file_logs(folder: str) -> None:
-    root = logging.getLogger()
-    for handler in list(root.handlers):
-        if isinstance(handler, logging.FileHandler) and handler.baseFilename.startswith(folder + os.sep):
-            root.removeHandler(handler)
-            handler.close()
+def typed_config(cfg: Mapping) -> DictConfig:
+    """``cfg`` merged onto the schema (``cbdpi.config.Config``): OmegaConf checks every type; a
+    value of the wrong type or a setting that is not one is a ``ConfigError``."""
+    try:
+        return OmegaConf.merge(OmegaConf.structured(Config), cfg)
+    except OmegaConfBaseException as err:
+        raise ConfigError(omegaconf_error_message(err)) from None
+
+
+def _missing_settings(node, path: str = "") -> list[str]:
+    # not OmegaConf.missing_keys: it resolves interpolations, and one that reads a missing value raises
+    if isinstance(node, dict):
+        return [m for key, value in node.items() for m in _missing_settings(value, f"{path}.{key}" if path else key)]
+    return [path] if node == "???" else []
+
+
+def validate_config(cfg: Mapping) -> None:
+    """Check every setting before anything is built (cheap, no env needed): the types against the
+    schema (OmegaConf), then what types cannot say (ranges, choices, settings that must agree).
+    A value OmegaConf cannot read (an interpolation of a setting that is not there) is a
+    ``ConfigError`` naming the setting too."""
+    try:
+        _validate(cfg)
+    except OmegaConfBaseException as err:
+        raise ConfigError(omegaconf_error_message(err)) from None
+
+
+def _validate(cfg: Mapping) -> None:
+    cfg = typed_config(cfg)
+    missing = _missing_settings(OmegaConf.to_container(cfg, resolve=False))
+    require(not missing, missing[0] if missing else "", "must be set", "???")
+    require(0 <= cfg.seed < 2**32, "seed", "must be in [0, 2**32)", cfg.seed)
+    require(cfg.critics >= 1, "critics", "needs at least 1 critic", cfg.critics)
+    rb, col = cfg.replay_buffer, cfg.collector
+    require(rb.batch_size >= 1, "replay_buffer.batch_size", "must be >= 1", rb.batch_size)
+    require(rb.capacity >= 1, "replay_buffer.capacity", "must be >= 1", rb.capacity)
+    require(
+        rb.batch_size <= rb.capacity,
+        "replay_buffer.batch_size",
+        f"is larger than replay_buffer.capacity={rb.capacity}: the buffer can never fill a batch",
+        rb.batch_size,
+    )
+    where = rb.device
+    require(
+        where in ("cpu", "auto") or re.fullmatch(r"cuda(:\d+)?", str(where)) is not None,
+        "replay_buffer.device",
+        "must be cpu, auto, cuda or cuda:N",
+        where,
+    )
+    require(
+        not (rb.memmap and where != "cpu"),
+        "replay_buffer.device",
+        "a memory-mapped buffer (replay_buffer.memmap=true) lives on the host: use cpu",
+        where,
+    )
+    require(col.total_frames >= 1, "collector.total_frames", "must be >= 1", col.total_frames)
+    require(col.frames_per_batch >= 1, "collector.frames_per_batch", "must be >= 1", col.frames_per_batch)
+    require(col.init_random_frames >= 0, "collector.init_random_frames", "must be >= 0", col.init_random_frames)
+    validate_cbdpi_sections(cfg)
+    require(cfg.threads is None or cfg.threads >= 1, "threads", "must be null or >= 1", cfg.threads)
+    require(
+        cfg.checkpoint.interval >= 0,
+        "checkpoint.interval",
+        "must be >= 0 (0: only at the end)",
+        cfg.checkpoint.interval,
+    )
+    require(cfg.logger.log_interval >= 1, "logger.log_interval", "must be >= 1", cfg.logger.log_interval)
+    require(cfg.eval.interval >= 0, "eval.interval", "must be >= 0 (0 disables evaluation)", cfg.eval.interval)
+    require(cfg.eval.episodes >= 1, "eval.episodes", "must be >= 1", cfg.eval.episodes)
+    require(cfg.algo in ALGOS, "algo", f"must be one of {ALGOS} (the config group algo=...)", cfg.algo)
+    if cfg.algo in BASELINE_SECTIONS:
+        name = BASELINE_SECTIONS[cfg.algo]
+        require(cfg[name] is not None, name, f"must be set for algo={cfg.algo} (conf/algo/{cfg.algo}.yaml)", None)
+        validate_baseline_section(name, cfg[name])
+    env, num_envs = cfg.env, cfg.env.num_envs
+    require(num_envs >= 1, "env.num_envs", "must be >= 1", num_envs)
+    steps = env.max_episode_steps
+    require(steps is None or steps >= 1, "env.max_episode_steps", "must be null (the env's own limit) or >= 1", steps)
+    require(col.num_collectors >= 1, "collector.num_collectors", "must be >= 1", col.num_collectors)
+    per_batch = num_envs * col.num_collectors
+    require(
+        col.frames_per_batch % per_batch == 0,
+        "collector.frames_per_batch",
+        f"must be a multiple of env.num_envs x collector.num_collectors = {per_batch} (one step of every env)",
+        col.frames_per_batch,
+    )
+    keys = env.observation_keys
+    require(keys is None or len(keys) >= 1, "env.observation_keys", "must be null or a non-empty list", keys)
+    world = env.new_world_per_episode
+    require(
+        world == "auto" or isinstance(world, bool), "env.new_world_per_episode", "must be auto, true or false", world
+    )

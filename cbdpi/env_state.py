@@ -65,7 +65,7 @@ class NewWorldPerEpisode(gymnasium.Wrapper):
     recreates the bodies, but the same random state and actions after other episodes give another
     trajectory): with a new world per episode an episode is a function of the random state at its
     reset and its actions, which exact resume (``restore_env``) needs.
-    Costs one ``gymnasium.make`` per episode (under 1 ms for BipedalWalker).
+    Costs one ``gymnasium.make`` per episode.
     """
 
     def reset(self, **kwargs):
@@ -77,10 +77,11 @@ class NewWorldPerEpisode(gymnasium.Wrapper):
         return self.env.reset(**kwargs)
 
 
-def carries_state_across_episodes(gym_env) -> bool:
-    """Whether ``gym_env`` is one of Gymnasium's Box2D envs (BipedalWalker, LunarLander, CarRacing),
-    whose physics world outlives an episode."""
-    return type(gym_env.unwrapped).__module__.startswith("gymnasium.envs.box2d")
+def carries_state_across_episodes(spec: gymnasium.envs.registration.EnvSpec) -> bool:
+    """Whether the env of ``spec`` is one of Gymnasium's Box2D envs (BipedalWalker, LunarLander,
+    CarRacing), whose physics world outlives an episode."""
+    entry_point = spec.entry_point if isinstance(spec.entry_point, str) else spec.entry_point.__module__
+    return entry_point.startswith("gymnasium.envs.box2d")
 
 
 class EpisodeReplay(Transform):
@@ -183,3 +184,15 @@ def restore_env(env: EnvBase, state: dict) -> TensorDictBase:
             return env.reset()
     put(state["rng_now"])  # identical after the replay for deterministic envs; set it anyway
     return td
+
+
+def restore_collector_env(collector, env: EnvBase, state: dict | None) -> None:
+    """Put a resumed run's env back mid-episode where the collector steps from. The collector's
+    carrier is the tensordict it steps from; TorchRL itself would start a new episode on
+    ``load_state_dict``. Where the env cannot be replayed, the run goes on with a new episode and
+    says so in one warning line."""
+    carrier = getattr(collector, "_carrier", None)
+    if state is not None and carrier is not None:
+        carrier.update(restore_env(env, state))
+    else:
+        print("cbdpi: warning: this env cannot be restored mid-episode; resuming with a new episode", file=sys.stderr)

@@ -13,3 +13,35 @@ def first_line(err: BaseException) -> str:
     """An exception's message cut to one line (its type's name when it has none), for an error
     line that names the setting at fault."""
     return (str(err).strip().splitlines() or [type(err).__name__])[0]
+
+
+# what a NaN or inf in training most often comes from, and so what to try first
+NON_FINITE_HINT = "lower the learning rates or check rewards/observations for NaN"
+
+
+def check_finite(named_tensors, during: str = "") -> None:
+    """Raise ``NonFiniteLossError`` naming the first of ``named_tensors`` ((name, tensor) pairs:
+    losses or parameters) that holds a NaN or inf: ``"<name> became <value><during>"``, the value
+    shown for a scalar, ``non-finite`` for a larger tensor. The one check of every updater and of
+    the run's guard."""
+    for name, value in named_tensors:
+        value = value.detach()
+        if not bool(value.isfinite().all()):
+            shown = value.item() if value.dim() == 0 else "non-finite"
+            raise NonFiniteLossError(f"{name} became {shown}{during}")
+
+
+def require(condition: bool, setting: str, message: str, value) -> None:
+    """A range check: ``ConfigError("<setting>=<value>: <message>")`` unless ``condition``."""
+    if not condition:
+        raise ConfigError(f"{setting}={value!r}: {message}")
+
+
+def require_layer_widths(setting: str, widths) -> None:
+    sizes = list(widths)
+    require(
+        len(sizes) >= 1 and all(h >= 1 for h in sizes),
+        setting,
+        "must be a non-empty list of positive layer widths",
+        sizes,
+    )

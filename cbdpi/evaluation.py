@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from collections.abc import Sequence
 from typing import NamedTuple
@@ -140,40 +139,17 @@ def evaluate_run(run_dir: str, episodes: int | None = None, threads: int | None 
     ``eval.episodes``) deterministic episodes from the run's evaluation start states, on the CPU.
     With the run's episode count, this is the evaluation the run logged at that checkpoint's frame
     (when one fell there)."""
-    from omegaconf import OmegaConf
-
-    from cbdpi.builders import make_agent, make_env
-    from cbdpi.checkpoint import load_checkpoint
-    from cbdpi.errors import ConfigError, first_line
+    from cbdpi.checkpoint import load_run_agent
+    from cbdpi.errors import ConfigError
     from cbdpi.machine import tune_cpu
-    from cbdpi.run_dir import latest_checkpoint
 
-    config = os.path.join(run_dir, "config.yaml")
-    if not os.path.isfile(config):
-        raise ConfigError(f"{run_dir!r}: no config.yaml there: not a run directory")
-    folder = latest_checkpoint(run_dir)
-    if folder is None:
-        raise ConfigError(f"{run_dir!r}: no checkpoint to evaluate (checkpoints/LATEST is missing)")
-    cfg = OmegaConf.load(config)
-    missing = [key for key in ("seed", "env", "eval.episodes") if OmegaConf.select(cfg, key) is None]
-    if missing:
-        raise ConfigError(f"{run_dir!r}: its config.yaml has no {', '.join(missing)}: not a cbdpi run's configuration")
-    episodes = cfg.eval.episodes if episodes is None else episodes
-    if episodes < 1:
+    if episodes is not None and episodes < 1:
         raise ConfigError(f"--episodes {episodes}: must be at least 1")
     tune_cpu()
     if threads:
         torch.set_num_threads(threads)
-    state = load_checkpoint(run_dir, setting=repr(run_dir))
-    try:
-        env = make_env(cfg.env, cfg.seed + EVAL_SEED_OFFSET, num_envs=1)  # for the specs
-        actor, loss = make_agent(OmegaConf.merge(cfg, {"compile": False}), env)
-        env.close()
-        loss.load_state_dict(state["loss"])
-    except ConfigError:
-        raise
-    except Exception as err:  # a checkpoint of another configuration
-        raise ConfigError(f"{run_dir!r}: cannot load {folder} ({first_line(err)})") from None
+    cfg, actor, _, _, _, state = load_run_agent(run_dir)
+    episodes = cfg.eval.episodes if episodes is None else episodes
     played = evaluate_run_policy(cfg, actor, episodes)
     return {
         "run": run_dir,

@@ -25,11 +25,9 @@ def tune_cpu() -> None:
     denormal floats to zero.
 
     Denormals (fp32 magnitudes below 1.2e-38) take x86 cores tens of times longer per operation,
-    and training makes them (2473 of the 1.46M values in a 16-critic run's networks and optimiser
-    states at 5k frames; plausibly from saturated sigmoids and underflowing Adam moments). Flushed
-    to zero (FTZ/DAZ), that run's update took 0.68 s instead of 0.82 s on one thread
-    (``benchmarks/trained_update.py``). The values flushed are below anything the algorithm can
-    tell from zero.
+    and training makes them (plausibly saturated sigmoids and underflowing Adam moments); flushed
+    to zero (FTZ/DAZ), the values lost are below anything the algorithm can tell from zero. The
+    measured gain is in docs/performance.md (``benchmarks/trained_update.py``).
 
     PyTorch sets the flag on the calling thread, and the OpenMP worker threads copy it when they
     are created, at torch's first multi-threaded operation: call this before that. Where the
@@ -51,13 +49,12 @@ def tune_malloc() -> None:
 
     The update allocates and frees the same large tensors thousands of times per env step; with
     glibc's defaults each free of a large block is an munmap and each allocation a page-faulting
-    mmap (eager update, 4 critics x 256: ~400k page faults and ~0.75 s of kernel time per update,
-    ~1.9x slower than with this). ``M_MMAP_MAX=0`` serves every block from the heap;
-    ``M_TRIM_THRESHOLD`` keeps at most 1 GiB of free memory at the heap's top and returns the rest
-    to the OS. Both are needed: a fixed trim threshold alone turns off glibc's adaptive mmap
-    threshold, so every block over 128 KiB is mmapped again (20k faults per compiled update instead
-    of 2k), and ``M_MMAP_MAX=0`` alone trims the heap's top at 128 KiB, faulting it back in at
-    the next update. Same as ``MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1073741824``. No-op where
+    mmap. ``M_MMAP_MAX=0`` serves every block from the heap; ``M_TRIM_THRESHOLD`` keeps at most
+    1 GiB of free memory at the heap's top and returns the rest to the OS. Both are needed: a
+    fixed trim threshold alone turns off glibc's adaptive mmap threshold, so every block over
+    128 KiB is mmapped again, and ``M_MMAP_MAX=0`` alone trims the heap's top at 128 KiB,
+    faulting it back in at the next update (the page faults and times: docs/performance.md).
+    Same as ``MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1073741824``. No-op where
     glibc is absent.
     """
     if not sys.platform.startswith("linux"):

@@ -642,6 +642,17 @@ def plot_curves(
     thresholds: dict[str, float] | None = None,
     train_window: int = DEFAULT_TRAIN_WINDOW,
 ) -> Path:
+    """``curves_figure`` saved as a PNG at ``path``; the path."""
+    fig = curves_figure(runs, thresholds, train_window)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    return path
+
+
+def curves_figure(
+    runs: Sequence[Run], thresholds: dict[str, float] | None = None, train_window: int = DEFAULT_TRAIN_WINDOW
+):
     """One column per env, one line per label (mean ± std band over seeds; dashed where a label's
     longer runs go on without the shorter ones): the deterministic evaluation return on top;
     where training episodes were logged, the smoothed training return below it; for envs where a
@@ -696,10 +707,7 @@ def plot_curves(
         # without evaluations is not loaded), and the colours are the same in every panel
         handles, labels = eval_ax.get_legend_handles_labels()
         panels[-1].legend(handles, labels, fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.15))
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    return path
+    return fig
 
 
 def parse_thresholds(values: Iterable[str], option: str = "--threshold") -> dict[str, float]:

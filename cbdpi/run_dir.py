@@ -7,9 +7,18 @@ reads the checkpoints themselves."""
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
+import shutil
 import time
+from collections.abc import Mapping
+from typing import Any
 
+from hydra.experimental.callback import Callback
+from omegaconf import DictConfig, OmegaConf, open_dict
+from omegaconf.errors import OmegaConfBaseException
+
+from cbdpi.config import omegaconf_error_message
 from cbdpi.errors import ConfigError
 
 try:
@@ -166,3 +175,189 @@ def evaluation_objective(eval_returns) -> float | None:
     evaluations, which one last evaluation would not. None where nothing was evaluated."""
     values = [value for _, value in eval_returns if value is not None]
     return sum(values) / len(values) if values else None
+
+
+# Settings a resumed run may change: how long it runs and how it uses the machine. Anything else
+# would make the resumed run a different experiment than the one its checkpoint belongs to.
+RESUME_OVERRIDES = (
+    "resume",
+    "collector.total_frames",
+    "threads",
+    "compile",
+    "device",
+    "checkpoint.interval",
+    "eval.interval",
+    "eval.episodes",
+)
+
+
+def resume_config(cfg: Mapping, run_dir: str, overrides: list[str]):
+    """The configuration of the run in ``run_dir`` (its saved ``config.yaml``), with the command
+    line's ``overrides`` applied where they are in ``RESUME_OVERRIDES``; a clear error otherwise.
+
+    The saved values are merged onto ``cfg`` (the composed configuration, typed by the schema):
+    they are type-checked, and a setting the run's version of cbdpi did not have yet takes the
+    value it has now."""
+    given = cfg.resume
+    if not os.path.isdir(run_dir):
+        raise ConfigError(f"resume={given!r}: no such directory")
+    path = os.path.join(run_dir, "config.yaml")
+    if not os.path.isfile(path):
+        raise ConfigError(f"resume={given!r}: this directory holds no cbdpi run (no config.yaml)")
+    try:
+        saved = OmegaConf.load(path)
+    except Exception as err:
+        raise ConfigError(f"resume={given!r}: config.yaml is unreadable ({str(err).splitlines()[0]})") from None
+    for override in overrides:
+        key = override.split("=", 1)[0].lstrip("+~")
+        if key.startswith("hydra"):
+            continue
+        if key not in RESUME_OVERRIDES:
+            allowed = ", ".join(RESUME_OVERRIDES[1:])
+            raise ConfigError(f"{key}: cannot change when resuming (resume={given!r}); only {allowed} can")
+    try:
+        resumed = OmegaConf.merge(cfg, saved)
+    except OmegaConfBaseException as err:
+        raise ConfigError(f"resume={given!r}: its config.yaml does not fit ({omegaconf_error_message(err)})") from None
+    for override in overrides:
+        key = override.split("=", 1)[0].lstrip("+~")
+        if key in RESUME_OVERRIDES and key != "resume":
+            OmegaConf.update(resumed, key, OmegaConf.select(cfg, key))
+    return resumed
+
+
+# Set by train.py itself, not by the user: differs between the launches of one run.
+IGNORED_DIFFERENCES = ("logger.wandb.group",)
+
+
+def _flatten(node, prefix: str = "") -> dict:
+    if isinstance(node, dict):
+        flat = {}
+        for key, value in node.items():
+            flat.update(_flatten(value, f"{prefix}{key}."))
+        return flat
+    return {prefix[:-1]: node}
+
+
+def config_differences(saved: Mapping, cfg: Mapping) -> list[str]:
+    """The settings where ``cfg`` differs from a run's ``saved`` configuration, as
+    ``setting=<asked> (run: <saved>)``, leaving out the ones a resume may change
+    (``RESUME_OVERRIDES``) and settings the saved run's version of cbdpi did not have."""
+    old = _flatten(OmegaConf.to_container(saved, resolve=True))
+    new = _flatten(OmegaConf.to_container(cfg, resolve=True))
+    allowed = (*RESUME_OVERRIDES, *IGNORED_DIFFERENCES)
+    differences = []
+    for key in sorted(old.keys() & new.keys()):
+        if old[key] != new[key] and not any(key == a or key.startswith(a + ".") for a in allowed):
+            differences.append(f"{key}={new[key]!r} (run: {old[key]!r})")
+    return differences
+
+
+def auto_resume_config(cfg: Mapping, run_dir: str) -> tuple[DictConfig, bool]:
+    """``resume=auto`` in ``run_dir``: the configuration to train and whether it resumes.
+    Raises ``RunFinished`` for a finished run, ``ConfigError`` naming every setting that differs
+    from the run in the directory (nothing is changed then)."""
+    if auto_resume_action(run_dir) == "start":
+        return cfg, False
+    path = os.path.join(run_dir, "config.yaml")
+    try:
+        saved = OmegaConf.load(path)
+    except Exception as err:
+        raise ConfigError(f"resume=auto: {path} is unreadable ({str(err).splitlines()[0]})") from None
+    differences = config_differences(saved, cfg)
+    if differences:
+        raise ConfigError(
+            f"resume=auto: the run in {run_dir} has other settings: {'; '.join(differences)}; "
+            f"give this configuration another directory, or continue that run with resume={run_dir}"
+        )
+    check_unfinished(run_dir, OmegaConf.select(cfg, "collector.total_frames"))
+    return cfg, True
+
+
+# Hydra's bookkeeping in a run directory: what a run that was rejected at start holds, and so
+# what removing it loses nothing of.
+HYDRA_FILES = {"config.yaml", "hydra.yaml", "overrides.yaml"}
+
+# directory -> the outermost directory Hydra will create for it (itself or a parent), for each
+# directory of this run that did not exist before Hydra started it
+_created: dict[str, str] = {}
+
+
+def _note_if_new(path: str) -> None:
+    path = os.path.abspath(path)
+    outermost = None
+    probe = path
+    while not os.path.exists(probe):
+        outermost, probe = probe, os.path.dirname(probe)
+    if outermost is not None:
+        _created.setdefault(path, outermost)
+
+
+class NoteNewDirectories(Callback):
+    """Hydra calls ``on_run_start`` after composing the configuration and before it creates the
+    run directory: note which of the run's directories (``hydra.run.dir``, its
+    ``hydra.output_subdir``) this process is about to create, for ``discard_new_directories``."""
+
+    def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
+        run_dir = str(config.hydra.run.dir)  # resolving caches ${now:}: Hydra then gets the same path
+        _note_if_new(run_dir)
+        # output_subdir reads the run's directory (train.py's hydra_subdir resolver), which Hydra
+        # sets a moment later to this same value
+        with open_dict(config.hydra.runtime):
+            config.hydra.runtime.output_dir = os.path.abspath(run_dir)
+        if config.hydra.output_subdir is not None:
+            _note_if_new(os.path.join(run_dir, str(config.hydra.output_subdir)))
+
+
+def discard_new_directories(run_dir: str, log_name: str) -> None:
+    """Remove what Hydra created for a run rejected at start: the run directory if this process
+    created it and it holds nothing but Hydra's bookkeeping (the output subdir with
+    ``HYDRA_FILES``, the job's log ``log_name``, the run's lock file); else only the output subdirs this process
+    created (a resumed run's ``.hydra/resume-<date>``). A directory that existed before, or that
+    holds anything else, is left as it is."""
+    run_dir = os.path.abspath(run_dir)
+    subdirs = [path for path in _created if path.startswith(run_dir + os.sep)]
+    if not all(_holds_only(path, HYDRA_FILES) for path in subdirs):
+        return
+    if run_dir in _created:
+        created = {log_name, LOCK_FILE} | {os.path.relpath(p, run_dir).split(os.sep)[0] for p in subdirs}
+        if _holds_only(run_dir, created):
+            _close_file_logs(run_dir)
+            shutil.rmtree(run_dir)
+            _remove_empty_parents(run_dir, _created[run_dir])
+        return
+    for path in subdirs:
+        shutil.rmtree(path)
+        _remove_empty_parents(path, _created[path])
+
+
+def discard_resume_subdir(run_dir: str, output_subdir: str | None) -> None:
+    """Remove the ``.hydra/resume-<time>`` folder Hydra made for a multirun job that continued
+    nothing (a finished run, a rejected configuration): in a multirun, Hydra makes a job's
+    directories before any callback sees them, so ``discard_new_directories`` cannot know them."""
+    if not output_subdir or not os.path.basename(str(output_subdir)).startswith("resume-"):
+        return
+    path = os.path.join(run_dir, str(output_subdir))
+    if _holds_only(path, HYDRA_FILES):
+        shutil.rmtree(path)
+
+
+def _holds_only(path: str, names: set[str]) -> bool:
+    return os.path.isdir(path) and set(os.listdir(path)) <= names
+
+
+def _remove_empty_parents(path: str, outermost: str) -> None:
+    while path != outermost:
+        path = os.path.dirname(path)
+        try:
+            os.rmdir(path)  # only if empty: another run may have put something there meanwhile
+        except OSError:
+            return
+
+
+def _close_file_logs(folder: str) -> None:
+    root = logging.getLogger()
+    for handler in list(root.handlers):
+        if isinstance(handler, logging.FileHandler) and handler.baseFilename.startswith(folder + os.sep):
+            root.removeHandler(handler)
+            handler.close()

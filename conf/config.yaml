@@ -95,7 +95,7 @@ checkpoint:
 hydra:
   callbacks:
     note_new_directories:  # so that a run rejected at start removes the directories Hydra made for it
-      _target_: cbdpi.config.NoteNewDirectories
+      _target_: cbdpi.run_dir.NoteNewDirectories
   run:  # a resumed run continues in its own directory (train.py's resolvers)
     dir: ${run_dir:${resume},outputs/${env.name}/${now:%Y-%m-%d_%H-%M-%S}}
   output_subdir: ${hydra_subdir:${resume},${now:%Y-%m-%d_%H-%M-%S},${hydra.runtime.output_dir}}

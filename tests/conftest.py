@@ -56,6 +56,8 @@ sys.path.insert(0, str(ROOT))  # `from train import CONFIG_DIR` in the tests
 
 def load_benchmark(name: str):
     """The module of ``benchmarks/<name>.py`` (a script folder, not a package)."""
+    if str(ROOT / "benchmarks") not in sys.path:  # the scripts import each other, as when run
+        sys.path.append(str(ROOT / "benchmarks"))
     spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module  # dataclasses look their module up there

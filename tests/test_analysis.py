@@ -74,3 +74,19 @@ def test_the_command_writes_the_table_and_a_figure_per_env(tmp_path):
     assert "| td3 (`" in Path(f"{out}.md").read_text()
     assert Path(f"{out}_BipedalWalker-v3.png").stat().st_size > 0
     assert analysis.main([str(tmp_path / "empty"), "--out", str(out)]) == 2
+
+
+def test_the_figure_plots_the_iqm_the_episodes_and_the_cumulated_falls(tmp_path):
+    episodes = [(100, -120.0, 1.0), (1700, -30.0, 0.0), (1800, -110.0, 1.0)]
+    for seed in range(3):
+        _run(tmp_path / "tqc" / str(seed), "tqc", seed, [10.0 * seed, 100.0 + 10.0 * seed], episodes)
+    runs = load_runs([tmp_path])
+    labels = analysis.group(runs)["BipedalWalker-v3"]
+    fig = analysis.env_figure("BipedalWalker-v3", labels, analysis.episode_table(runs), reps=50)
+    iqm_ax, per_episode_ax, _, falls_ax = fig.axes
+    assert iqm_ax.get_title() == "BipedalWalker-v3: evaluation return, IQM and 95% CI"
+    (iqm,) = [line for line in iqm_ax.get_lines() if line.get_label() == "tqc (3)"]
+    # 3 seeds: nothing trimmed, the IQM is the mean of 0, 10, 20 and of 100, 110, 120
+    assert iqm.get_xdata().tolist() == [25_000, 50_000] and iqm.get_ydata().tolist() == pytest.approx([10.0, 110.0])
+    assert per_episode_ax.get_xlabel() == "training episode" and len(per_episode_ax.get_lines()) == 3  # a line per seed
+    assert falls_ax.get_lines()[0].get_ydata().tolist() == [1.0, 1.0, 2.0]  # falls at episodes 1 and 3

@@ -194,7 +194,7 @@ def _resume_cfg(algo, run_dir, frames):
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", ["tqc", "td3", "crossq"])
 def test_checkpoint_and_resume_continue_exactly_as_a_straight_run(tmp_path, algo):
-    from cbdpi.validation import resume_config
+    from cbdpi.run_dir import resume_config
 
     straight, stopped = tmp_path / "straight", tmp_path / "stopped"
     whole = train(_resume_cfg(algo, straight, 300), str(straight))

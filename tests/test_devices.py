@@ -7,7 +7,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs import GymEnv, InitTracker, TransformedEnv
 
-from cbdpi.algo.choices import BASELINE_SECTIONS
+from cbdpi.baselines.config import BASELINE_SECTIONS
 from cbdpi.baselines.updater import Phase
 from cbdpi.builders import make_agent, make_replay_buffer, make_updater
 from cbdpi.evaluation import evaluate

@@ -71,9 +71,9 @@ def test_which_envs_get_a_new_world_per_episode():
     with pytest.raises(
         ConfigError, match=r"^env.new_world_per_episode=true: env.name='reach' is not a single Gymnasium"
     ):
-        new_world_per_episode(cfg, ReachTargetEnv())
+        new_world_per_episode(cfg, ReachTargetEnv, {})
     assert not new_world_per_episode(
-        OmegaConf.create({"name": "reach", "new_world_per_episode": "auto"}), ReachTargetEnv()
+        OmegaConf.create({"name": "reach", "new_world_per_episode": "auto"}), ReachTargetEnv, {}
     )
 
 

@@ -8,12 +8,12 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.envs import GymEnv, Transform, TransformedEnv
 
-from cbdpi.algo.choices import ALGOS
+from cbdpi.command_line import check_command_line, compose_checked
+from cbdpi.config import ALGOS, validate_config
 from cbdpi.errors import ConfigError, NonFiniteLossError
-from cbdpi.guard import NonFiniteGuard
+from cbdpi.hooks import NonFiniteGuard
 from cbdpi.run import train
-from cbdpi.run_dir import CHECKPOINT_DIR, LATEST, latest_checkpoint, run_lock
-from cbdpi.validation import check_command_line, compose_checked, resume_config, validate_config
+from cbdpi.run_dir import CHECKPOINT_DIR, LATEST, latest_checkpoint, resume_config, run_lock
 from conftest import ROOT, compose_config, run_train
 from conftest import TINY as TINY_RUN
 from train import CONFIG_DIR
@@ -43,11 +43,8 @@ BAD_CONFIGS = [
     ("loss.alpha=1.5", "loss.alpha=1.5: the critic learning rate of Eq. 4 must be in (0, 1]"),
     ("loss.actor_lambda=0", "loss.actor_lambda=0.0: lambda of Eq. 5 must be in (0, 1]"),
     ("loss.rho=0", "loss.rho=0.0: the advantage range of the dueling head must be > 0"),
-    ("loss.greedy_q=max", "loss.greedy_q='max': must be one of ('min', 'q_a')"),
     ("seed=-1", "seed=-1: must be in [0, 2**32)"),
     ("env.max_episode_steps=0", "env.max_episode_steps=0: must be null (the env's own limit) or >= 1"),
-    ("precision=fp16", "precision='fp16': must be one of ('fp32', 'bf16')"),
-    ("logger.backend=mlflow", "logger.backend='mlflow': must be one of ('csv', 'wandb', 'tensorboard', 'none')"),
     (
         "replay_buffer.capacity=1000000000000",
         "replay_buffer.capacity=1000000000000: a full buffer needs 59604.6 GiB and this machine has",
@@ -68,9 +65,13 @@ if not torch.cuda.is_available():
     BAD_CONFIGS.append(("device=cuda", "device='cuda': CUDA is not available on this machine (use device=cpu or auto)"))
 
 
-# Values of the wrong type: OmegaConf rejects them against the schema while composing, before
-# train.py's Hydra app starts (check_command_line); "no" is not a bool there, only true/false are.
+# Values of the wrong type, and choices that are not one (Enums): OmegaConf rejects them against
+# the schema while composing, before train.py's Hydra app starts (check_command_line); "no" is not
+# a bool there, only true/false are.
 TYPE_ERRORS = [
+    ("loss.greedy_q=max", "loss.greedy_q='max': must be one of min, q_a"),
+    ("precision=fp16", "precision='fp16': must be one of fp32, bf16"),
+    ("logger.backend=mlflow", "logger.backend='mlflow': must be one of csv, wandb, tensorboard, none"),
     ("loss.num_greedy_samples=1.5", "loss.num_greedy_samples=1.5: must be an integer"),
     ("replay_buffer.batch_size=big", "replay_buffer.batch_size='big': must be an integer"),
     ("compile=no", "compile='no': must be true or false"),

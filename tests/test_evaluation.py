@@ -83,7 +83,9 @@ def test_a_saved_run_evaluates_again_in_a_fresh_process_to_what_it_logged(tmp_pa
     # last evaluation. BipedalWalker's Box2D world carries state from episode to episode, so this
     # needs every evaluation in an env of its own and a new world per episode.
     run_dir = tmp_path / "run"
-    args = [f"env={env}", *TINY, "collector.total_frames=90", "eval.episodes=2", f"hydra.run.dir={run_dir}"]
+    # episodes cut at 150 steps: the Box2D world still carries state from one to the next
+    args = [f"env={env}", *TINY, "collector.total_frames=90", "eval.episodes=2", "env.max_episode_steps=150"]
+    args.append(f"hydra.run.dir={run_dir}")
     result = run_train(args, tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     logged = json.loads((run_dir / "summary.json").read_text())["eval_returns"]
@@ -108,7 +110,7 @@ def test_evaluating_what_is_not_a_saved_run_says_why_in_one_line(tmp_path):
     (tmp_path / "fresh").mkdir()
     (tmp_path / "fresh" / "config.yaml").write_text("seed: 0\n")
     result = _evaluate_cli(tmp_path / "fresh", cwd=tmp_path)
-    assert result.returncode == 2 and "no checkpoint to evaluate" in result.stderr
+    assert result.returncode == 2 and "no checkpoint (checkpoints/LATEST is missing)" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
     # a checkpoint beside a config.yaml that is not a run's: one line, not a traceback
     (tmp_path / "fresh" / "checkpoints" / "000000010").mkdir(parents=True)

@@ -12,8 +12,8 @@ import pytest
 import yaml
 from omegaconf import OmegaConf
 
+from cbdpi.config import validate_config
 from cbdpi.run_dir import latest_checkpoint
-from cbdpi.validation import validate_config
 from conftest import ROOT, TINY, compose_config, run_train, train_command, train_env
 
 EXPERIMENTS = sorted(p.stem for p in (ROOT / "conf" / "experiment").glob("*.yaml"))
@@ -87,6 +87,9 @@ def test_a_stopped_multirun_continues_where_it_stopped_and_equals_an_uninterrupt
     straight, stopped = tmp_path / "straight", tmp_path / "stopped"
     result = run_train([*GRID, f"hydra.sweep.dir={straight}"], tmp_path, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
+    # a multirun runs every job of the grid, each with its own settings
+    configs = [OmegaConf.load(path) for path in sorted(straight.glob("*/*/config.yaml"))]
+    assert sorted((c.algo, c.seed) for c in configs) == sorted(JOBS)
 
     process = subprocess.Popen(
         train_command(*GRID, f"hydra.sweep.dir={stopped}"),

@@ -145,7 +145,7 @@ def test_training_episodes_log_their_length_and_whether_the_env_ended_them(tmp_p
     for data in run.collector:
         metrics = run.step(data)
         if "train/episode_return" in metrics:
-            ends.append((run.progress["frames"], metrics["train/episode_length"], metrics["train/episode_terminated"]))
+            ends.append((run.counters.frames, metrics["train/episode_length"], metrics["train/episode_terminated"]))
     # Pendulum never terminates: every episode is cut by the 15-step limit
     assert ends == [(15, 15.0, 0.0), (30, 15.0, 0.0), (45, 15.0, 0.0), (60, 15.0, 0.0)]
     data = data.clone()  # an episode the env ended at its 7th step

@@ -309,3 +309,19 @@ def test_ended_early_panel_for_each_env_whose_episodes_ended_early(tmp_path):
     assert plot.plot_curves(runs, tmp_path / "two_envs.png", train_window=1).stat().st_size > 1000
     no_train = [plot.Run(r.path, r.env, r.label, r.seed, r.steps, r.returns, None) for r in runs]
     assert plot.figure_panels(no_train) == {"BipedalWalker-v3": ["eval"], "Pendulum-v1": ["eval"]}
+
+
+def test_the_figure_shows_each_label_mean_curve_with_its_seed_count(runs_dir):
+    fig = plot.curves_figure(plot.load_runs([runs_dir]), thresholds={"Pendulum-v1": -400})
+    eval_ax = fig.axes[0]
+    assert eval_ax.get_title() == "Pendulum-v1" and eval_ax.get_ylabel() == "deterministic eval return"
+    assert eval_ax.get_xlabel() == "env steps"
+    lines = {line.get_label(): line for line in eval_ax.get_lines() if not line.get_label().startswith("_")}
+    base = lines["cbdpi (n=3)"]  # the mean over seeds: the offsets -100, 0, 100 cancel
+    assert base.get_xdata().tolist() == STEPS
+    assert base.get_ydata().tolist() == pytest.approx([-1000 + 200 * i for i in range(5)])
+    ablation = lines["cbdpi network.dueling=false (n=3; dashed: fewer seeds)"]
+    assert ablation.get_xdata().tolist() == STEPS[:4]  # the range all three seeds cover, solid
+    # dashed: the ablation's continuation from 4000 on (seeds 0 and 1), then the threshold
+    dashed = [line.get_ydata()[0] for line in eval_ax.get_lines() if line.get_linestyle() == "--"]
+    assert dashed == pytest.approx([-600 + 100 / 3, -400])

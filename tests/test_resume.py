@@ -13,8 +13,9 @@ from tensordict import TensorDict
 
 from cbdpi.checkpoint import rewind_csv_logs, save_checkpoint
 from cbdpi.env_state import EpisodeReplay
-from cbdpi.run import EXIT_STOPPED, train
+from cbdpi.run import train
 from cbdpi.run_dir import latest_checkpoint
+from cbdpi.runtime import EXIT_STOPPED
 from conftest import compose_config, run_train, train_command, train_env
 
 pytestmark = pytest.mark.slow  # full runs, killed and resumed

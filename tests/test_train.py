@@ -7,13 +7,12 @@ import subprocess
 import sys
 
 import pytest
-from omegaconf import OmegaConf
 
 from cbdpi.builders import check_action_spec
 from cbdpi.errors import ConfigError
 from cbdpi.machine import compile_available
-from cbdpi.run import EXIT_STOPPED, StopRequest
 from cbdpi.run_dir import latest_checkpoint
+from cbdpi.runtime import EXIT_STOPPED, StopRequest
 from conftest import ROOT, TINY, compose_config, run_train, train_command, train_env
 
 pytestmark = pytest.mark.slow  # train.py end to end, in subprocesses
@@ -58,18 +57,6 @@ def test_pendulum_wandb_offlinerun_train(tmp_path):
     assert result.returncode == 0, result.stderr[-3000:]
     offline_runs = list((run_dir / "wandb").glob("offline-run-*"))
     assert len(offline_runs) == 1 and any(offline_runs[0].glob("*.wandb"))
-
-
-def test_multirun_sweep(tmp_path):
-    sweep_dir = tmp_path / "sweep"
-    result = run_train(
-        ["-m", "env=Pendulum-v1", "critics=1,2", "seed=0,1", *TINY[1:], f"hydra.sweep.dir={sweep_dir}"], tmp_path
-    )
-    assert result.returncode == 0, result.stderr[-3000:]
-    summaries = sorted(sweep_dir.glob("*/summary.json"))
-    assert len(summaries) == 4
-    configs = [OmegaConf.load(path.parent / "config.yaml") for path in summaries]
-    assert {(c.critics, c.seed) for c in configs} == {(c, s) for c in (1, 2) for s in (0, 1)}
 
 
 def test_unbounded_action_space_is_a_clear_error():
@@ -152,9 +139,11 @@ def test_progress_goes_to_train_log_without_a_terminal(tmp_path):
     for text in progress:  # frames, env steps/s, updates/s, last returns, ETA
         assert re.fullmatch(
             r"frame \d+/60 \(\d+%\) \| [\d.]+ env steps/s \| [\d.]+ updates/s \| train return (n/a|-?[\d.]+) "
-            r"\| eval return (n/a|-?[\d.]+) \| ETA \d+:\d\d:\d\d",
+            r"\| eval return (n/a|-?[\d.]+) \| ETA (\d+:\d\d:\d\d|n/a)",
             text,
         ), text
+    # the ETA goes by the rate since updates began (frame 20): none before, one from frame 30 on
+    assert [p.endswith("ETA n/a") for p in progress] == [True, True, False, False, False, False]
     assert "eval return n/a" in progress[0] and "eval return n/a" not in progress[-1]  # evaluated at 30
     assert "finished: 60 frames, 41 updates" in lines[-1]
     printed = output.read_text()

@@ -18,7 +18,7 @@ from torchrl.data import Composite
 from torchrl.envs.utils import ExplorationType, exploration_type
 
 from cbdpi.algo.box import ActionBox
-from cbdpi.algo.choices import ON_REJECT
+from cbdpi.algo.config import OnReject
 from cbdpi.algo.stacked import StackedStateInputMLP
 
 # Acting evaluates pi on every (observation, candidate) pair, and the eager network materialises
@@ -81,8 +81,7 @@ class DiscriminatorActor(TensorDictModuleBase):
         action_key="action",
     ):
         super().__init__()
-        if on_reject not in ON_REJECT:
-            raise ValueError(f"actor.on_reject must be one of {ON_REJECT}, got {on_reject!r}")
+        on_reject = OnReject(on_reject).value  # a ValueError naming the allowed values
         if num_candidates < 1:
             raise ValueError(f"actor.num_candidates must be >= 1, got {num_candidates}")
         self.network = network

@@ -23,8 +23,8 @@ from cbdpi.algo.vae import ConditionalVAE
 EAGER_CHUNK_ELEMENTS = 1 << 23
 
 # Inductor stops fusing a pointwise chain once it reads more than 12 inputs and materialises the
-# [Nc, N, K, H] activations instead; the VAE decoder's 8 latent inputs cross that line (10x
-# slower, measured). Raising the thresholds keeps each candidate evaluation one fused loop.
+# [Nc, N, K, H] activations instead; the VAE decoder's 8 latent inputs cross that line (many
+# times slower: docs/performance.md). Raising the thresholds keeps each evaluation one fused loop.
 COMPILE_OPTIONS = {
     "realize_reads_threshold": 64,
     "realize_opcount_threshold": 256,

@@ -5,16 +5,17 @@
 
 Algorithm 1 fits every network "for several gradient steps" on a batch whose targets are fixed
 before the first step: 10 critic steps, 10 actor steps for each of the 16 critics in turn, and
-the VAE's steps, every env step. On a CPU each ``loss.backward(); optimizer.step()`` costs
-~0.5-1 ms of framework overhead whatever the batch, so the actor's 160 small sequential steps
-dominated the update. Here one step (forward, ``torch.func.grad``, Adam's update) is one function
-that ``torch.compile`` turns into a few fused kernels, with no autograd graph at run time, that
-writes the new parameters and moments in place.
-
-``torch.optim.Adam`` cannot be traced into the same graph as the gradient, so Adam's update is
-written out below (Kingma & Ba, 2014, with torch.optim.Adam's defaults and bias correction);
-``tests/test_reference.py`` checks it against ``torch.optim.Adam`` step for step. Both fits save
-and load ``torch.optim.Adam``'s state format, so a run can resume with ``compile`` changed.
+the VAE's steps, every env step. Each ``loss.backward(); optimizer.step()`` pays the framework's
+fixed overhead whatever the batch, so the actor's 160 small sequential steps dominated the update.
+``AdamFit`` makes one step (forward, ``torch.func.grad``, Adam's update) one function that
+``torch.compile`` turns into a few fused kernels, with no autograd graph at run time, writing the
+new parameters and moments in place. Adam's update in it is the library's own functional form
+(``torch.optim.adam.adam``, what ``torch.optim.Adam.step`` calls), so the maths are torch's; the
+fusion with the gradient is what is ours, and docs/implementation.md has the measurement that
+keeps it (``benchmarks/adam_fit.py``: a compiled ``torch.optim.Adam`` step against it).
+Both fits save and load ``torch.optim.Adam``'s state format, so a run can resume with
+``compile`` changed; ``tests/test_reference.py`` checks them step for step against
+``torch.optim.Adam``.
 
 ``autocast``: a dtype (``torch.bfloat16``) to compute the loss and its gradient in under
 ``torch.autocast`` (matmuls in that dtype, accumulating in fp32); parameters, gradients as Adam
@@ -29,6 +30,7 @@ from collections.abc import Callable
 import torch
 from torch import nn
 from torch.func import functional_call, grad_and_value
+from torch.optim.adam import adam as functional_adam
 
 
 def _autocast(device: torch.device, dtype: torch.dtype | None):
@@ -95,11 +97,13 @@ class AdamFit:
         self.lr, self.betas, self.eps = lr, betas, eps
         self.exp_avg = [torch.zeros_like(p) for p in self.params]
         self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
-        self.step_count = torch.zeros((), dtype=torch.float64)
+        # one step counter per parameter, as torch.optim.Adam keeps them (its state format)
+        self.steps = [torch.zeros((), dtype=torch.float32, device=self._step_device(p)) for p in self.params]
         # torch.optim.Adam's hyper-parameter record, for state_dict() in its format
         self._param_groups = torch.optim.Adam(self.params, lr=lr, betas=betas, eps=eps).state_dict()["param_groups"]
         wrapper = _LossOf(module, loss_fn)
         device = self.params[0].device
+        self._capturable = device.type == "cuda"  # steps on the GPU: no host sync per step
 
         def loss_of(params, *data):
             with _autocast(device, autocast):
@@ -107,37 +111,39 @@ class AdamFit:
             return loss.float()
 
         self._grad_and_loss = grad_and_value(loss_of)
-        # One step per compiled call: compiling the unrolled ``steps`` loop took ~25-30 s per
-        # graph and ran no faster (measured); a single step compiles in ~3 s.
+        # one gradient step per compiled call (an unrolled loop of ``steps`` compiles far longer
+        # and runs no faster: docs/implementation.md)
         self._step = torch.compile(self._adam_step, dynamic=False) if compile else self._adam_step
 
-    def _adam_step(self, params, exp_avg, exp_avg_sq, step_count, *data):
-        beta1, beta2 = self.betas
-        step_count = step_count + 1
+    @staticmethod
+    def _step_device(param: torch.Tensor) -> torch.device:
+        return param.device if param.device.type == "cuda" else torch.device("cpu")
+
+    def _adam_step(self, params, exp_avg, exp_avg_sq, steps, *data):
         grads, loss = self._grad_and_loss(params, *data)
-        bias1 = 1 - beta1**step_count
-        bias2 = 1 - beta2**step_count
-        for p, m, v, g in zip(params, exp_avg, exp_avg_sq, grads, strict=True):
-            m.copy_(beta1 * m + (1 - beta1) * g)
-            v.copy_(beta2 * v + (1 - beta2) * g * g)
-            p.copy_(p - (self.lr / bias1) * m / ((v / bias2).sqrt() + self.eps))
-        return step_count, loss
+        beta1, beta2 = self.betas
+        # the library's Adam (torch.optim.Adam's own update, bias correction included), traced
+        # into the same graph as the gradient; it increments each step counter in place
+        functional_adam(
+            params, list(grads), exp_avg, exp_avg_sq, [], steps, foreach=False, capturable=self._capturable,
+            amsgrad=False, beta1=beta1, beta2=beta2, lr=self.lr, weight_decay=0.0, eps=self.eps, maximize=False,
+        )  # fmt: skip
+        return loss
 
     @torch.no_grad()
     def __call__(self, *data, steps: int) -> torch.Tensor:
         loss = torch.full((), float("nan"))
         params = [p.detach() for p in self.params]  # aliases: the step writes the parameters
         for _ in range(steps):
-            self.step_count, loss = self._step(params, self.exp_avg, self.exp_avg_sq, self.step_count, *data)
+            loss = self._step(params, self.exp_avg, self.exp_avg_sq, self.steps, *data)
         return loss
 
     def state_dict(self) -> dict:
         """``torch.optim.Adam``'s format (a compiled run's state loads into an eager one), holding
         references to the moments as ``torch.optim.Optimizer.state_dict`` does: copy to keep."""
-        # one step tensor per entry: torch.optim.Adam increments each in place
         state = {
-            i: {"step": self.step_count.to(torch.float32), "exp_avg": m, "exp_avg_sq": v}
-            for i, (m, v) in enumerate(zip(self.exp_avg, self.exp_avg_sq, strict=True))
+            i: {"step": step, "exp_avg": m, "exp_avg_sq": v}
+            for i, (step, m, v) in enumerate(zip(self.steps, self.exp_avg, self.exp_avg_sq, strict=True))
         }
         return {"state": state, "param_groups": self._param_groups}
 
@@ -149,10 +155,10 @@ class AdamFit:
                 {"step": torch.zeros(()), "exp_avg": torch.zeros_like(m), "exp_avg_sq": torch.zeros_like(m)}
                 for m in self.exp_avg
             ]
-        for buf, sq, entry in zip(self.exp_avg, self.exp_avg_sq, entries, strict=True):
+        for step, buf, sq, entry in zip(self.steps, self.exp_avg, self.exp_avg_sq, entries, strict=True):
+            step.copy_(torch.as_tensor(entry["step"]).reshape(()))
             buf.copy_(entry["exp_avg"])
             sq.copy_(entry["exp_avg_sq"])
-        self.step_count = torch.as_tensor(entries[0]["step"], dtype=torch.float64).clone().reshape(())
 
 
 class _LossOf(nn.Module):

@@ -25,7 +25,7 @@ from torchrl.objectives import LossModule
 from cbdpi.algo.actor import DiscriminatorNetwork
 from cbdpi.algo.box import ActionBox
 from cbdpi.algo.candidates import CandidateEvaluator
-from cbdpi.algo.choices import GREEDY_Q
+from cbdpi.algo.config import GreedyQ
 from cbdpi.algo.critics import CriticEnsemble, StackedQNetwork
 from cbdpi.algo.vae import ConditionalVAE
 
@@ -110,8 +110,7 @@ class CBDPILoss(LossModule):
         compile: bool = False,
     ):
         super().__init__()
-        if greedy_q not in GREEDY_Q:
-            raise ValueError(f"loss.greedy_q must be one of {GREEDY_Q}, got {greedy_q!r}")
+        greedy_q = GreedyQ(greedy_q).value  # a ValueError naming the allowed values
         self.actor_network = actor_network
         self.critics = critics
         self.vae = vae

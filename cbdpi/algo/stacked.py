@@ -128,8 +128,8 @@ def _without_autocast(x: torch.Tensor):
 
 def _fuse_elementwise(x: torch.Tensor) -> bool:
     # Under torch.compile in fp32, the element-wise form of a one-output network (below) beats
-    # the matmuls in the training fits as well (critic fit ~1.5x, measured); under bf16 autocast
-    # the matmuls win, since they then run on the bf16 units.
+    # the matmuls in the training fits as well; under bf16 autocast the matmuls win, since they
+    # then run on the bf16 units (docs/performance.md).
     device = x.device.type
     return torch.compiler.is_compiling() and not (device in ("cpu", "cuda") and torch.is_autocast_enabled(device))
 

@@ -25,11 +25,11 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torch.profiler import record_function
 
-from cbdpi.algo.choices import ACTOR_UPDATES, PRECISIONS
+from cbdpi.algo.config import ActorUpdate, Precision
 from cbdpi.algo.fit import make_fit
 from cbdpi.algo.loss import CBDPILoss, actor_mse, critic_mse, draw_noise, vae_elbo_loss
 from cbdpi.algo.vae import ConditionalVAE
-from cbdpi.errors import NonFiniteLossError
+from cbdpi.errors import NON_FINITE_HINT, check_finite
 
 
 class CBDPIUpdater:
@@ -56,8 +56,7 @@ class CBDPIUpdater:
         compile: bool = False,
         precision: str = "fp32",
     ):
-        if actor_update not in ACTOR_UPDATES:
-            raise ValueError(f"schedule.actor_update must be one of {ACTOR_UPDATES}, got {actor_update!r}")
+        actor_update = ActorUpdate(actor_update).value  # a ValueError naming the allowed values
         self.loss = loss
         self.batch_size = batch_size
         self.training_iterations = training_iterations
@@ -65,12 +64,11 @@ class CBDPIUpdater:
         self.actor_gradient_steps = actor_gradient_steps
         self.vae_gradient_steps = vae_gradient_steps
         self.actor_update = actor_update
-        if precision not in PRECISIONS:
-            raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+        precision = Precision(precision).value
         self.precision = precision
-        # bf16 where it measurably speeds the update up: the critic fits' matmuls (1.6-1.8x on the
-        # paper's shapes); the actor's and the VAE's small fits ran slower under autocast (its
-        # casts cost more than their matmuls gain), so they stay fp32 (docs/performance.md).
+        # bf16 where it measurably speeds the update up: the critic fits' matmuls; the actor's and
+        # the VAE's small fits ran slower under autocast (its casts cost more than their matmuls
+        # gain), so they stay fp32 (docs/performance.md).
         low = torch.bfloat16 if precision == "bf16" else None
         self.critic_fits = [make_fit(slot, critic_mse, critic_lr, compile, low) for slot in loss.critics.slots]
         # the ablation of 4.3 (actor.kind=vae): the actor is a conditional VAE fit on (s, A*) by Eq. 3
@@ -153,12 +151,8 @@ class CBDPIUpdater:
         return self.actor_fit(obs, actions, targets, steps=self.actor_gradient_steps)
 
     def _check_finite(self, metrics: TensorDict) -> None:
-        for key, value in metrics.items():
-            if key.startswith("loss") and not torch.isfinite(value).all() and not self._skipped(key):
-                raise NonFiniteLossError(
-                    f"{key} became {value.item()} during update {self.num_updates + 1}: "
-                    "lower the learning rates or check rewards/observations for NaN"
-                )
+        losses = [(k, v) for k, v in metrics.items() if k.startswith("loss") and not self._skipped(k)]
+        check_finite(losses, f" during update {self.num_updates + 1}: {NON_FINITE_HINT}")
 
     def _skipped(self, key: str) -> bool:
         # a term with zero gradient steps reports NaN by design

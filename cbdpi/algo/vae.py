@@ -12,7 +12,7 @@ import torch
 from torch import nn
 
 from cbdpi.algo.box import ActionBox
-from cbdpi.algo.choices import KL_REDUCTIONS
+from cbdpi.algo.config import KLReduction
 from cbdpi.algo.stacked import StackedStateInputMLP
 
 # Clamp of log sigma^2, as BCQ clamps log sigma to [-4, 15]: keeps exp() finite early on.
@@ -42,8 +42,7 @@ class ConditionalVAE(nn.Module):
         latent_clip: float | None = None,
     ):
         super().__init__()
-        if kl_reduction not in KL_REDUCTIONS:
-            raise ValueError(f"vae.kl_reduction must be one of {KL_REDUCTIONS}, got {kl_reduction!r}")
+        kl_reduction = KLReduction(kl_reduction).value  # a ValueError naming the allowed values
         self.action_box = action_box
         self.latent_dim = latent_dim
         self.kl_weight = kl_weight

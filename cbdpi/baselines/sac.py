@@ -16,7 +16,7 @@ from torchrl.envs import EnvBase
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 
-from cbdpi.algo.choices import BASELINE_SECTIONS
+from cbdpi.baselines.config import BASELINE_SECTIONS
 from cbdpi.baselines.networks import env_dims, mlp, q_network, tanh_gaussian_actor
 from cbdpi.baselines.updater import ActorCriticUpdater, Phase, zero_step
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from cbdpi.errors import NonFiniteLossError
+from cbdpi.errors import NON_FINITE_HINT, NonFiniteLossError, check_finite
 
 
 @dataclass
@@ -33,15 +33,6 @@ class Phase:
     step: Callable[[TensorDictBase], dict]
     every: int = 1
     modes: Callable[[], contextlib.AbstractContextManager] = contextlib.nullcontext
-
-
-def check_finite(losses: dict) -> None:
-    """Raise ``NonFiniteLossError`` naming the first of ``losses`` (name: scalar) that is NaN or
-    inf. A step calls it between its losses and its optimiser steps, so a NaN never reaches the
-    parameters (compiled, the step is two graphs, split at this check)."""
-    for name, value in losses.items():
-        if not bool(torch.isfinite(value).all()):
-            raise NonFiniteLossError(f"{name} became {value.item()}")
 
 
 class ActorCriticUpdater:
@@ -59,7 +50,7 @@ class ActorCriticUpdater:
         batch_size: int,
         target_updater=None,
         compile: bool = False,
-        hint: str = "lower the learning rate or check rewards/observations for NaN",
+        hint: str = NON_FINITE_HINT,
     ):
         self.loss = loss
         self.batch_size = batch_size
@@ -113,8 +104,10 @@ class ActorCriticUpdater:
 
 def zero_step(optimizers, losses: dict) -> None:
     """Check ``losses`` (name: scalar), then backward of their sum and one step of each of
-    ``optimizers`` (gradients cleared first)."""
-    check_finite(losses)
+    ``optimizers`` (gradients cleared first). The check comes between the losses and the
+    optimiser steps, so a NaN never reaches the parameters (compiled, the step is two graphs,
+    split at it); the update adds which update it was."""
+    check_finite(losses.items())
     total = sum(losses.values())
     for optim in optimizers:
         optim.zero_grad(set_to_none=True)

@@ -1,0 +1,62 @@
+"""What a run needs of its process: the signals that stop it cleanly, its exit status after a
+stop, and the version of the code it runs (written into its log and summary)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import threading
+
+# Exit status of a run stopped by a signal after it saved a clean checkpoint: EX_TEMPFAIL of
+# sysexits.h ("temporary failure, try again": resume it). 0 means finished, 2 a configuration
+# error, 130 stopped at once by a second signal without a new checkpoint.
+EXIT_STOPPED = 75
+
+
+class StopRequest:
+    """Ctrl-C (SIGINT), SIGTERM (``kill``, a cluster's time limit) or SIGUSR2 (what SLURM sends
+    submitit jobs ahead of their time limit) asks the run to stop: it finishes the env step and
+    update under way, saves a checkpoint, then exits with ``EXIT_STOPPED``, so a checkpoint never
+    holds half an update. A second signal stops at once (the last checkpoint is kept)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGUSR2)
+
+    def __init__(self):
+        self.signal = None
+        self._previous = {}
+
+    def __call__(self, signum, frame):
+        if self.signal is not None:
+            raise KeyboardInterrupt
+        self.signal = signum
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():  # signals reach the main thread only
+            for sig in self.SIGNALS:
+                self._previous[sig] = signal.signal(sig, self)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+def code_version() -> str | None:
+    """The git commit of the cbdpi code this process runs, with ``+dirty`` where tracked files
+    differ from it; None where cbdpi is not run from a git checkout (e.g. installed from a wheel)."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    if not os.path.exists(os.path.join(root, ".git")):  # a directory or, in a worktree, a file
+        return None
+    env = {k: v for k, v in os.environ.items() if not k.startswith("GIT_")}  # GIT_DIR would name another repository
+
+    def git(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["git", "-C", root, *args], capture_output=True, text=True, timeout=10, env=env)
+
+    try:
+        commit, status = git("rev-parse", "HEAD"), git("status", "--porcelain", "--untracked-files=no")
+    except (OSError, subprocess.TimeoutExpired):  # no git on this machine
+        return None
+    if commit.returncode != 0 or status.returncode != 0:
+        return None
+    return commit.stdout.strip() + ("+dirty" if status.stdout.strip() else "")
