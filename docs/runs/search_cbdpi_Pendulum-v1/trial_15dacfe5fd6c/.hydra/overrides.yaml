@@ -1,0 +1,11 @@
+- loss.rho=20.240286281332825
+- loss.alpha=0.290627022412793
+- loss.actor_lambda=0.243829170971027
+- critics=2
+- replay_buffer.batch_size=256
+- optim.critic_lr=4.8703159315306354e-05
+- optim.actor_lr=5.977125229317927e-05
+- loss.gamma=0.98
+- schedule.critic_gradient_steps=5
+- +search=cbdpi
+- env=Pendulum-v1

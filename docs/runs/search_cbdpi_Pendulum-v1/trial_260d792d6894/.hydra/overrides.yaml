@@ -1,0 +1,11 @@
+- loss.rho=12.520653814999466
+- loss.alpha=0.7294298980537985
+- loss.actor_lambda=0.3093264205143891
+- critics=2
+- replay_buffer.batch_size=128
+- optim.critic_lr=0.0006842005252111361
+- optim.actor_lr=0.000880365044586191
+- loss.gamma=0.98
+- schedule.critic_gradient_steps=10
+- +search=cbdpi
+- env=Pendulum-v1

@@ -1,0 +1,11 @@
+- loss.rho=89.72612866432512
+- loss.alpha=0.4952186415653165
+- loss.actor_lambda=0.4888453223313618
+- critics=4
+- replay_buffer.batch_size=256
+- optim.critic_lr=4.572629807517859e-05
+- optim.actor_lr=8.474359176397792e-05
+- loss.gamma=0.99
+- schedule.critic_gradient_steps=10
+- +search=cbdpi
+- env=Pendulum-v1

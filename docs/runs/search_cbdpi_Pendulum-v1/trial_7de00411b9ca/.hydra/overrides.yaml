@@ -1,0 +1,11 @@
+- loss.rho=24.846338168982392
+- loss.alpha=0.10721419804780634
+- loss.actor_lambda=0.3400480234139205
+- critics=2
+- replay_buffer.batch_size=256
+- optim.critic_lr=0.00010740108214385678
+- optim.actor_lr=0.00022154492043777752
+- loss.gamma=0.98
+- schedule.critic_gradient_steps=5
+- +search=cbdpi
+- env=Pendulum-v1

@@ -1,0 +1,11 @@
+- loss.rho=45.486242087219395
+- loss.alpha=0.054460702382919716
+- loss.actor_lambda=0.34535193766219047
+- critics=4
+- replay_buffer.batch_size=128
+- optim.critic_lr=0.00022622417507807115
+- optim.actor_lr=0.00023918245992330097
+- loss.gamma=0.99
+- schedule.critic_gradient_steps=10
+- +search=cbdpi
+- env=Pendulum-v1

@@ -1,0 +1,11 @@
+- loss.rho=1.386986124535732
+- loss.alpha=0.13277283471646367
+- loss.actor_lambda=0.029704830771356345
+- critics=2
+- replay_buffer.batch_size=256
+- optim.critic_lr=0.0004944733002746453
+- optim.actor_lr=0.00015132070879294337
+- loss.gamma=0.95
+- schedule.critic_gradient_steps=10
+- +search=cbdpi
+- env=Pendulum-v1

@@ -1,0 +1,11 @@
+- loss.rho=13.589482177682003
+- loss.alpha=0.3021200163924731
+- loss.actor_lambda=0.2711590656640159
+- critics=4
+- replay_buffer.batch_size=128
+- optim.critic_lr=0.00031153463513382485
+- optim.actor_lr=4.762482776351331e-05
+- loss.gamma=0.95
+- schedule.critic_gradient_steps=5
+- +search=cbdpi
+- env=Pendulum-v1

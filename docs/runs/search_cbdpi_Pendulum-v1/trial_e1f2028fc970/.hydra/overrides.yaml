@@ -1,0 +1,11 @@
+- loss.rho=11.058510725696458
+- loss.alpha=0.4439288429909974
+- loss.actor_lambda=0.14698669381022092
+- critics=2
+- replay_buffer.batch_size=128
+- optim.critic_lr=0.00026164065370985117
+- optim.actor_lr=0.00025660719000930555
+- loss.gamma=0.98
+- schedule.critic_gradient_steps=10
+- +search=cbdpi
+- env=Pendulum-v1

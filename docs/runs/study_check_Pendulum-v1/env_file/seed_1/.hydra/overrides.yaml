@@ -1,0 +1,8 @@
+- env=Pendulum-v1
+- collector.total_frames=5000
+- eval.interval=1000
+- eval.episodes=5
+- checkpoint.interval=2000
+- threads=1
+- resume=auto
+- seed=1
