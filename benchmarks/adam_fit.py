@@ -9,7 +9,8 @@ the data a real update gives it, through:
   handwritten      the same compiled step with Adam's update written out by hand
   compiled_optim   ``loss.backward()`` of a ``torch.compile``d loss and a ``torch.compile``d
                    ``torch.optim.Adam(foreach=True).step()`` (PyTorch's "compiled optimizer" recipe)
-  eager_fused      eager ``loss.backward(); torch.optim.Adam(fused=True).step()`` (compile=false)
+  eager_fused      eager ``loss.backward(); torch.optim.Adam(fused=True).step()`` (``OptimizerFit``,
+                   what compile=false trains with)
   eager_foreach    the same with ``foreach=True``
 
 Every variant starts from the same parameters and data. Prints one JSON line: the median ms per
@@ -31,7 +32,7 @@ import time
 import torch
 from update_step import build
 
-from cbdpi.algo.fit import AdamFit
+from cbdpi.algo.fit import AdamFit, OptimizerFit
 from cbdpi.algo.loss import CBDPILoss
 from cbdpi.algo.reference import random_batch
 from cbdpi.algo.updater import CBDPIUpdater
@@ -54,13 +55,13 @@ class HandWrittenAdamFit(AdamFit):
         return loss
 
 
-class OptimFit:
-    """``loss_fn(module, *data).backward(); optimizer.step()``, the loss and the step each compiled
-    or not."""
+class ForeachOptimFit:
+    """``loss_fn(module, *data).backward(); torch.optim.Adam(foreach=True).step()``, the loss and
+    the step each compiled or not (the fused eager form is the training path's ``OptimizerFit``)."""
 
-    def __init__(self, module, loss_fn, lr, *, compile: bool, fused: bool):
+    def __init__(self, module, loss_fn, lr, *, compile: bool):
         self.module, self.loss_fn = module, loss_fn
-        self.optim = torch.optim.Adam(module.parameters(), lr=lr, fused=fused, foreach=not fused)
+        self.optim = torch.optim.Adam(module.parameters(), lr=lr, foreach=True)
         self._loss = torch.compile(self._forward, dynamic=False) if compile else self._forward
         self._opt_step = torch.compile(self.optim.step) if compile else self.optim.step
 
@@ -127,9 +128,9 @@ def main() -> None:
     variants = {
         "adamfit": lambda m, f, lr: AdamFit(m, f, lr, compile=True),
         "handwritten": lambda m, f, lr: HandWrittenAdamFit(m, f, lr, compile=True),
-        "compiled_optim": lambda m, f, lr: OptimFit(m, f, lr, compile=True, fused=False),
-        "eager_fused": lambda m, f, lr: OptimFit(m, f, lr, compile=False, fused=True),
-        "eager_foreach": lambda m, f, lr: OptimFit(m, f, lr, compile=False, fused=False),
+        "compiled_optim": lambda m, f, lr: ForeachOptimFit(m, f, lr, compile=True),
+        "eager_fused": OptimizerFit,  # what compile=false trains with
+        "eager_foreach": lambda m, f, lr: ForeachOptimFit(m, f, lr, compile=False),
     }
     results = {}
     for name, (fit, data) in calls.items():

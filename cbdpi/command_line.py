@@ -10,7 +10,7 @@ import os
 from omegaconf import DictConfig
 from omegaconf.errors import OmegaConfBaseException
 
-from cbdpi.config import _without_none, omegaconf_error_message, schema_type, validate_config
+from cbdpi.config import omegaconf_error_message, schema_type, validate_config, without_none
 from cbdpi.errors import ConfigError
 from cbdpi.run_dir import auto_resume_config, check_fresh_run_dir, check_resumable, resume_config
 
@@ -94,7 +94,7 @@ def compose_checked(compose, config_name: str, overrides: list[str]) -> DictConf
     for setting, value in given.items():
         # OmegaConf reads "no", "off", "0" or 0 as false: on the command line, only true/false mean a
         # bool. (A sweep, where no sweep is run, is Hydra's to refuse: compose says so.)
-        if _without_none(schema_type(setting)) is bool and not isinstance(value, bool | Sweep):
+        if without_none(schema_type(setting)) is bool and not isinstance(value, bool | Sweep):
             raise ConfigError(f"{setting}={value!r}: must be true or false")
     try:
         return compose(config_name, overrides=overrides)

@@ -145,7 +145,7 @@ def schema_type(setting: str):
     None where the schema does not know it."""
     annotation = Config
     for part in re.findall(r"[^.\[\]]+|\[\d+\]", setting):
-        annotation = _without_none(annotation)
+        annotation = without_none(annotation)
         if part.startswith("["):
             args = typing.get_args(annotation)
             annotation = args[0] if typing.get_origin(annotation) is list and args else None
@@ -158,7 +158,7 @@ def schema_type(setting: str):
     return annotation
 
 
-def _without_none(annotation):
+def without_none(annotation):
     args = [a for a in typing.get_args(annotation) if a is not type(None)]
     is_optional = len(args) == 1 and type(None) in typing.get_args(annotation)
     return args[0] if is_optional else annotation
@@ -168,7 +168,7 @@ _NOUNS = {bool: "true or false", int: "an integer", float: "a number", str: "a s
 
 
 def _noun(annotation) -> str | None:
-    inner = _without_none(annotation)
+    inner = without_none(annotation)
     if inner in _NOUNS:
         noun = _NOUNS[inner]
     elif isinstance(inner, type) and issubclass(inner, Enum):

@@ -19,7 +19,7 @@ def test_the_adam_fit_benchmark_times_variants_that_take_the_same_steps():
 
     import torch
 
-    from cbdpi.algo.fit import AdamFit
+    from cbdpi.algo.fit import AdamFit, OptimizerFit
     from cbdpi.algo.reference import random_batch
 
     bench = load_benchmark("adam_fit")
@@ -30,8 +30,8 @@ def test_the_adam_fit_benchmark_times_variants_that_take_the_same_steps():
     variants = [
         lambda m, f: AdamFit(m, f, 1e-2),
         lambda m, f: bench.HandWrittenAdamFit(m, f, 1e-2),
-        lambda m, f: bench.OptimFit(m, f, 1e-2, compile=False, fused=True),
-        lambda m, f: bench.OptimFit(m, f, 1e-2, compile=False, fused=False),
+        lambda m, f: OptimizerFit(m, f, 1e-2),
+        lambda m, f: bench.ForeachOptimFit(m, f, 1e-2, compile=False),
     ]
     for name, (fit, data) in calls.items():
         after = []
