@@ -1,5 +1,5 @@
 """Copy the small results of every run under a folder (CSV logs, configs, summaries, train.log)
-to another, laid out the same, so that ``cbdpi.plot`` and ``cbdpi.analysis`` read them there:
+to another, laid out the same, so that ``cbdpi.analysis`` reads them there:
 what a repository keeps of long runs. No checkpoint, replay buffer, lock or wandb file.
 
     python benchmarks/export_runs.py multirun/peers_bipedal docs/runs

@@ -5,14 +5,19 @@ probability of improvement, and the paper's own views (training return per episo
     python -m cbdpi.analysis RUN_DIRS... --out docs/peers --steps BipedalWalker-v3=25000,50000,100000 \\
         --steps Pendulum-v1=5000,10000,20000 --reference cbdpi
 
-Each argument is a run directory or a folder holding them (``cbdpi.plot``'s loader: finished,
-stopped or in-flight runs, or the CSV logs ``--export`` copies). Runs group by env and label
-(``algo`` plus the overrides that change the experiment). Writes, per env, ``<out>_<env>.png``
-(IQM evaluation return against env steps with its 95% band; training return per episode and per
-env step; training episodes ended by a fall, cumulated) and one markdown file ``<out>.md``: IQM
-[95% CI] of the evaluation return at each ``--steps``, wall time per 100k env steps, gradient
-steps per env step, the commits the runs ran, published numbers where known (labelled so), and
-the probability that ``--reference`` improves on each other label.
+Each argument is a run directory or a folder holding them (``cbdpi.run_logs``: finished, stopped
+or in-flight runs, or the CSV logs under ``docs/runs/``). Runs group by env and label (``algo``
+plus the overrides that change the experiment). Writes, per env, ``<out>_<env>.png`` (IQM
+evaluation return against env steps with its 95% band; training return per episode and per env
+step; training episodes ended by a fall, cumulated) and one markdown file ``<out>.md`` with, per
+env:
+
+- IQM [95% CI] of the evaluation return at each ``--steps``, wall time per 100k env steps,
+  gradient steps per env step, the commits the runs ran, published numbers where known (labelled
+  so), and the probability that ``--reference`` improves on each other label;
+- the training episodes: IQM of the smoothed training return at the same steps, the first step
+  it crosses each ``--train-crossing``, the first evaluation at ``--threshold``, the falls;
+- one row per run.
 
 With few seeds an IQM is a trimmed mean: 3 seeds trim none (it is their mean), 5 trim one from
 each end. A run scores at a step only if it was evaluated there (``Run.value_at`` between its
@@ -31,10 +36,22 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cbdpi.plot import NoRunsError, Run, _parse_steps, load_runs
+from cbdpi.run_logs import (
+    DEFAULT_TRAIN_WINDOW,
+    NoRunsError,
+    Run,
+    load_runs,
+    parse_crossings,
+    parse_steps,
+    parse_thresholds,
+)
 
 REPS = 2000  # bootstrap resamples (rliable's examples use 2000-50000; 2000 keeps a table under a second)
-SMOOTH = 10  # training episodes per trailing mean, as the existing figures
+SMOOTH = DEFAULT_TRAIN_WINDOW  # training episodes per trailing mean
+# the smoothed training return's landmarks: "stops being very bad" (-100: no longer falling at
+# once), 0, "walks" (100); and the evaluation return that counts as solved
+TRAIN_CROSSINGS = {"BipedalWalker-v3": (-100.0, 0.0, 100.0)}
+THRESHOLDS = {"Pendulum-v1": -200.0}
 
 # Published numbers, not measured here: rl-baselines3-zoo's trained agents (one seed each,
 # deterministic evaluation of 10 episodes; DLR-RM/rl-trained-agents */BipedalWalker-v3_1/
@@ -79,15 +96,17 @@ def run_table(runs: Sequence[Run], commits: dict[str, str] | None = None) -> pd.
     rows = []
     for run in runs:
         summary = _summary(run)
+        finished = bool(summary) and not summary.get("interrupted", False)
         rows.append(
             {
                 "env": run.env,
                 "label": run.label,
                 "seed": run.seed,
                 "frames": run.frames,
-                "seconds": summary.get("seconds"),
-                "updates": summary.get("updates"),
-                "finished": bool(summary) and not summary.get("interrupted", False),
+                # a stopped run's summary times only its last stretch
+                "seconds": summary.get("seconds") if finished else None,
+                "updates": summary.get("updates") if finished else None,
+                "finished": finished,
                 "commit": _commit(run, summary) or (commits or {}).get(run.label),
                 "path": str(run.path),
             }
@@ -166,13 +185,38 @@ def group(runs: Sequence[Run]) -> dict[str, dict[str, list[Run]]]:
 
 
 def _cell(runs: Sequence[Run], step: float) -> str:
-    scores = scores_at(runs, step)
+    return _iqm_cell([run.value_at(step) for run in runs])
+
+
+def _iqm_cell(values: Sequence[float | None]) -> str:
+    """``IQM [low, high] (seeds)`` of the values that are not None."""
+    scores = np.asarray([v for v in values if v is not None], dtype=float).reshape(-1, 1)
     if len(scores) == 0:
         return "–"
     if len(scores) == 1:
         return f"{scores[0, 0]:.0f} (1 seed)"
     iqm, low, high = iqm_interval(scores)
     return f"{iqm:.0f} [{low:.0f}, {high:.0f}] ({len(scores)})"
+
+
+def _steps_cell(steps: Sequence[int | None]) -> str:
+    """``median (each seed's step; reached/seeds)``: with 3-5 seeds a median alone hides the spread."""
+    reached = sorted(s for s in steps if s is not None)
+    median = f"{np.median(reached):.0f}" if reached else "–"
+    each = f"{', '.join(map(str, reached))}; " if len(reached) > 1 else ""
+    return f"{median} ({each}{len(reached)}/{len(steps)})"
+
+
+def _falls_after(runs: Sequence[Run], step: float) -> str:
+    """Training episodes ended by a fall after ``step``, of all that ended then, over the runs
+    that know how their episodes ended."""
+    known = [run for run in runs if run.train_terminated]
+    if not known:
+        return "–"
+    ended = [fell for run in known for end, fell in run.train_terminated if end > step]
+    return f"{sum(ended):.0f} of {len(ended)}" + (
+        f" ({len(known)}/{len(runs)} seeds)" if len(known) < len(runs) else ""
+    )
 
 
 def _hours_per_100k(table: pd.DataFrame) -> str:
@@ -189,15 +233,23 @@ def _grad_steps(table: pd.DataFrame) -> str:
 
 
 def format_tables(
-    runs: Sequence[Run], steps: dict[str | None, list[int]], reference: str | None, commits: dict | None = None
+    runs: Sequence[Run],
+    steps: dict[str | None, list[int]],
+    reference: str | None,
+    commits: dict | None = None,
+    crossings: dict[str, Sequence[float]] | None = None,
+    thresholds: dict[str, float] | None = None,
+    window: int = SMOOTH,
 ) -> str:
     """The markdown tables of every env (see the module docstring)."""
+    crossings = TRAIN_CROSSINGS if crossings is None else crossings
+    thresholds = THRESHOLDS if thresholds is None else thresholds
     runs_df = run_table(runs, commits)
     out = []
     for env, labels in group(runs).items():
         env_steps = steps.get(env) or steps.get(None) or sorted({int(s) for r in runs for s in r.steps[-1:]})
         out.append(f"## {env}\n")
-        header = ["label", "seeds", *(f"{s // 1000}k" for s in env_steps), "h / 100k steps", "grad steps / env step"]
+        header = ["label", "seeds", *map(_k, env_steps), "h / 100k steps", "grad steps / env step"]
         out.append("| " + " | ".join(header) + " |")
         out.append("|" + "---|" * len(header))
         for label, group_runs in labels.items():
@@ -217,14 +269,83 @@ def format_tables(
         )
         if reference in labels:
             out.append(_improvement_table(labels, reference, env_steps))
+        out.append(_training_table(labels, env_steps, crossings.get(env, ()), thresholds.get(env), window))
+        out.append(_seed_table(labels, runs_df, env_steps, crossings.get(env, ()), window))
         out.append("")
     return "\n".join(out) + "\n"
+
+
+def _training_table(
+    labels: dict[str, list[Run]], env_steps: list[int], crossings: Sequence[float], threshold: float | None, window: int
+) -> str:
+    """The paper's view: the training return (the mean of ``window`` consecutive episodes, at the
+    step the last of them ended), the first step it crosses each of ``crossings``, the first
+    evaluation at ``threshold`` or better, and the falls after the first step column."""
+    if not any(run.train_episodes for runs in labels.values() for run in runs):
+        return ""
+    falls = any(run.ended_early for runs in labels.values() for run in runs)  # never, e.g., on Pendulum
+    header = ["label", *(f"train @ {_k(s)}" for s in env_steps), *(f"train ≥ {v:g}" for v in crossings)]
+    header += [] if threshold is None else [f"eval ≥ {threshold:g}"]
+    header += [f"falls after {_k(env_steps[0])}"] if falls else []
+    lines = [
+        f"\nTraining episodes: the return of {window} consecutive training episodes, IQM [95% CI] (seeds); "
+        "train ≥ X: the first env step at which it is ≥ X, median (each seed's step; crossed/seeds); "
+        + ("" if threshold is None else f"eval ≥ {threshold:g}: the first evaluation step at that return or better; ")
+        + (
+            "falls: training episodes the env ended before its time limit, of all that ended, summed over seeds."
+            if falls
+            else ""
+        )
+        + "\n",
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+    ]
+    for label, runs in labels.items():
+        cells = [_iqm_cell([run.smoothed_train_at(s, window) for run in runs]) for s in env_steps]
+        cells += [_steps_cell([run.first_smoothed_train_step(v, window) for run in runs]) for v in crossings]
+        if threshold is not None:
+            cells.append(_steps_cell([run.first_step_reaching(threshold) for run in runs]))
+        cells += [_falls_after(runs, env_steps[0])] if falls else []
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _seed_table(
+    labels: dict[str, list[Run]], runs_df: pd.DataFrame, env_steps: list[int], crossings: Sequence[float], window: int
+) -> str:
+    """One row per run: the numbers an IQM over a few seeds hides."""
+    header = ["label", "seed", "commit", "frames", "eval @ " + " / ".join(map(_k, env_steps))]
+    falls = any(run.ended_early for runs in labels.values() for run in runs)
+    header += [f"train (last {window} episodes, at step)", *(f"train ≥ {v:g}" for v in crossings)]
+    header += ["falls", "hours"] if falls else ["hours"]
+    lines = ["\nPer seed:\n", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for label, runs in labels.items():
+        for run in sorted(runs, key=lambda r: (r.seed is None, r.seed)):
+            row = runs_df[runs_df.path == str(run.path)].iloc[0]
+            train_steps, train_values = run.smoothed_train(window)
+            cells = [label, _or_dash(run.seed), row.commit or "?", _or_dash(run.frames)]
+            cells.append(" / ".join(_or_dash(run.value_at(s)) for s in env_steps))
+            cells.append(f"{train_values[-1]:.0f} ({train_steps[-1]:.0f})" if len(train_steps) else "–")
+            cells += [_or_dash(run.first_smoothed_train_step(v, window)) for v in crossings]
+            fell = [f for _, f in run.train_terminated]
+            cells += [f"{sum(fell):.0f} of {len(fell)}" if fell else "–"] if falls else []
+            cells.append("–" if pd.isna(row.seconds) else f"{row.seconds / 3600:.2f}")
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _k(step: float) -> str:
+    return f"{step / 1000:g}k"
+
+
+def _or_dash(value: float | None) -> str:
+    return "–" if value is None or pd.isna(value) else f"{value:.0f}"
 
 
 def _improvement_table(labels: dict[str, list[Run]], reference: str, env_steps: list[int]) -> str:
     lines = [f"\nP({reference} > label): probability that a run of {reference} scores above a run of the other label"]
     lines.append("at the step, [95% CI]; 0.5 = no difference.\n")
-    lines.append("| label | " + " | ".join(f"{s // 1000}k" for s in env_steps) + " |")
+    lines.append("| label | " + " | ".join(map(_k, env_steps)) + " |")
     lines.append("|" + "---|" * (len(env_steps) + 1))
     for label, other in labels.items():
         if label == reference:
@@ -245,14 +366,14 @@ def _smoothed(values: np.ndarray, window: int = SMOOTH) -> np.ndarray:
     return pd.Series(values).rolling(window, min_periods=window).mean().to_numpy()
 
 
-def plot_env(env: str, labels: dict[str, list[Run]], episodes: pd.DataFrame, path: Path) -> None:
+def plot_env(env: str, labels: dict[str, list[Run]], episodes: pd.DataFrame, path: Path, window: int = SMOOTH) -> None:
     """``env_figure`` saved as a PNG at ``path``."""
-    fig = env_figure(env, labels, episodes)
+    fig = env_figure(env, labels, episodes, window=window)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=90)
 
 
-def env_figure(env: str, labels: dict[str, list[Run]], episodes: pd.DataFrame, reps: int = 500):
+def env_figure(env: str, labels: dict[str, list[Run]], episodes: pd.DataFrame, reps: int = 500, window: int = SMOOTH):
     """The four panels of one env (module docstring), as a matplotlib ``Figure``."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -272,7 +393,7 @@ def env_figure(env: str, labels: dict[str, list[Run]], episodes: pd.DataFrame, r
             axes[0].plot(group_runs[0].steps, group_runs[0].returns, color=color, label=f"{label} (1)")
         mine = episodes[episodes.label == label]
         for _, seed_episodes in mine.groupby("seed"):
-            smoothed = _smoothed(seed_episodes["return"].to_numpy())
+            smoothed = _smoothed(seed_episodes["return"].to_numpy(), window)
             axes[1].plot(seed_episodes.episode, smoothed, color=color, lw=0.9, alpha=0.8)
             axes[2].plot(seed_episodes.step, smoothed, color=color, lw=0.9, alpha=0.8)
             fell = seed_episodes.fell.fillna(0).cumsum()
@@ -285,7 +406,7 @@ def env_figure(env: str, labels: dict[str, list[Run]], episodes: pd.DataFrame, r
             for step, value in shown.items():
                 axes[0].annotate(label.split()[0], (step, value), fontsize=7, xytext=(3, 3), textcoords="offset points")
     axes[0].set(title=f"{env}: evaluation return, IQM and 95% CI", xlabel="env steps", ylabel="return")
-    axes[1].set(title=f"training return per episode (mean of {SMOOTH})", xlabel="training episode", ylabel="return")
+    axes[1].set(title=f"training return per episode (mean of {window})", xlabel="training episode", ylabel="return")
     axes[2].set(title="the same, against env steps", xlabel="env steps", ylabel="return")
     axes[3].set(title="training episodes ended by a fall, cumulated", xlabel="env steps", ylabel="episodes")
     axes[0].legend(fontsize=8)
@@ -310,11 +431,30 @@ def main(argv: Sequence[str] | None = None) -> int:
         metavar="LABEL:COMMIT",
         help="the commit of a label's runs whose logs do not record it (repeatable)",
     )
+    parser.add_argument(
+        "--train-crossing",
+        action="append",
+        default=[],
+        metavar="ENV=RETURN[,ENV=RETURN]",
+        help=f"training-return landmarks of the training table (default: {TRAIN_CROSSINGS})",
+    )
+    parser.add_argument(
+        "--threshold",
+        action="append",
+        default=[],
+        metavar="ENV=RETURN",
+        help=f"the evaluation return whose first step the training table gives (default: {THRESHOLDS})",
+    )
+    parser.add_argument("--train-window", type=int, default=SMOOTH, help="training episodes per trailing mean")
     args = parser.parse_args(argv)
     try:
-        steps = dict(_parse_steps(value) for value in args.steps)
-    except ValueError as err:
+        steps = dict(parse_steps(value) for value in args.steps)
+        crossings = parse_crossings(args.train_crossing) if args.train_crossing else None
+        thresholds = parse_thresholds(args.threshold) if args.threshold else None
+    except (ValueError, argparse.ArgumentTypeError) as err:
         parser.error(str(err))
+    if args.train_window < 1:
+        parser.error(f"--train-window {args.train_window}: must be >= 1 episode")
     try:
         runs = load_runs(args.paths)
     except NoRunsError as err:
@@ -323,9 +463,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     episodes = episode_table(runs)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     for env, labels in group(runs).items():
-        plot_env(env, labels, episodes[episodes.env == env], Path(f"{args.out}_{env}.png"))
+        plot_env(env, labels, episodes[episodes.env == env], Path(f"{args.out}_{env}.png"), args.train_window)
     commits = dict(item.rsplit(":", 1) for item in args.commit if ":" in item)
-    Path(f"{args.out}.md").write_text(format_tables(runs, steps, args.reference, commits))
+    tables = format_tables(runs, steps, args.reference, commits, crossings, thresholds, args.train_window)
+    Path(f"{args.out}.md").write_text(tables)
     print(f"cbdpi.analysis: {len(runs)} runs; wrote {args.out}.md and {len(group(runs))} figure(s)", file=sys.stderr)
     return 0
 

@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from cbdpi import analysis
-from cbdpi.plot import load_runs
+from cbdpi.run_logs import load_runs
 
 
 def test_iqm_trims_a_quarter_from_each_end_and_its_interval_holds_it():
@@ -56,6 +56,35 @@ def test_tables_give_iqm_cells_published_anchors_wall_time_and_improvement(tmp_p
     assert rows["cbdpi"].startswith("| cbdpi (`a8dd596`) | 3 | -90 [")  # the commit given for runs that lack it
     assert "| tqc (zoo agent): published, not measured here | 1 | – | 240 | – | – |" in text
     assert "| tqc | 0.00 [0.00, 0.00] | 0.00 [0.00, 0.00] |" in text  # every cbdpi run below every tqc run
+
+
+def test_training_and_per_seed_tables_hand_computed(tmp_path):
+    # seed s: episodes -120, -110, -80, 20 (+10 s) ending at 100, 300, 600, 900, the first two in
+    # a fall; window 2: -115, -95, -30 (+10 s) at 300, 600, 900
+    for seed in range(3):
+        episodes = [(100, -120.0 + 10 * seed, 1.0), (300, -110.0 + 10 * seed, 1.0)]
+        episodes += [(600, -80.0 + 10 * seed, 0.0), (900, 20.0 + 10 * seed, 0.0)]
+        _run(
+            tmp_path / "tqc" / str(seed), "tqc", seed, [100.0 + 10 * seed, 200.0 + 10 * seed], episodes, code="2bbee35"
+        )
+    runs = load_runs([tmp_path])
+    env = "BipedalWalker-v3"
+    text = analysis.format_tables(runs, {None: [300, 600]}, None, None, {env: [-100.0, 0.0]}, {env: 150.0}, window=2)
+    header = "| label | train @ 0.3k | train @ 0.6k | train ≥ -100 | train ≥ 0 | eval ≥ 150 | falls after 0.3k |"
+    assert header in text
+    # 3 seeds: the IQM is the mean (-115, -105, -95 and -95, -85, -75); seed 2 crosses -100 at 300,
+    # seeds 0 and 1 at 600; none reaches 0; every seed evaluates >= 150 first at 50k (200, 210, 220)
+    row = next(line for line in text.splitlines() if line.startswith("| tqc | -105 ["))
+    assert "| -85 [" in row
+    assert row.endswith("| 600 (300, 600, 600; 3/3) | – (0/3) | 50000 (50000, 50000, 50000; 3/3) | 0 of 6 |")
+    # per seed: 1 h for 50k steps, 2 of 4 episodes fell; the last window (-80, 20) ended at 900
+    assert "| tqc | 0 | 2bbee35 | 50000 | – / – | -30 (900) | 600 | – | 2 of 4 | 1.00 |" in text
+    assert "| tqc | 2 | 2bbee35 | 50000 | – / – | -10 (900) | 300 | – | 2 of 4 | 1.00 |" in text
+    # an env none of whose episodes ended early (Pendulum's never do): no falls columns
+    _run(tmp_path / "pendulum" / "0", "tqc", 0, [-150.0], [(200, -1200.0, 0.0), (400, -900.0, 0.0)], "Pendulum-v1")
+    text = analysis.format_tables(load_runs([tmp_path]), {None: [400]}, None, window=1)
+    pendulum = next(section for section in text.split("## ") if section.startswith("Pendulum-v1"))
+    assert "| label | train @ 0.4k | eval ≥ -200 |" in pendulum and "falls" not in pendulum
 
 
 def test_episode_table_numbers_episodes_and_marks_falls(tmp_path):

@@ -1,0 +1,167 @@
+"""cbdpi.run_logs on fabricated run directories: labels, evaluation and training curves, how
+training episodes ended, in-flight and duplicated runs."""
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+import yaml
+from omegaconf import OmegaConf
+
+from cbdpi import run_logs
+
+STEPS = [1000, 2000, 3000, 4000, 5000]
+OFFSETS = {"base": (-100.0, 0.0, 100.0), "ablation": (-200.0, 0.0, 300.0)}
+
+
+def _make_run(run_dir: Path, algo, seed, overrides, returns, seconds, env="Pendulum-v1"):
+    (run_dir / ".hydra").mkdir(parents=True)
+    config = {"algo": algo, "seed": seed, "env": {"name": env}, "logger": {"exp_name": f"cbdpi_{env}"}}
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(config))
+    (run_dir / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(overrides))
+    summary = {
+        "eval_returns": [[s, r] for s, r in zip(STEPS, returns)],
+        "frames": STEPS[len(returns) - 1] if returns else 0,
+        "seconds": seconds,
+        "interrupted": False,
+        "last_eval_return": returns[-1] if returns else None,
+    }
+    (run_dir / "summary.json").write_text(json.dumps(summary))
+
+
+@pytest.fixture
+def runs_dir(tmp_path):
+    """2 labels x 3 seeds, as a Hydra multirun lays them out: <out>/<env>/<cell>/<job>.
+
+    base:     return_k(i) = -1000 + 200 i + (-100, 0, 100)_k  at step 1000 (i + 1), i = 0..4
+    ablation: return_k(i) = -1200 + 200 i + (-200, 0, 300)_k, seed 2 stopped after 4000 steps
+    """
+    out = tmp_path / "runs"
+    for seed, off in enumerate(OFFSETS["base"]):
+        overrides = ["env=Pendulum-v1", "algo=cbdpi", f"seed={seed}", "compile=false", "threads=1"]
+        overrides += ["logger.backend=none", "collector.total_frames=5000", "hydra.launcher.n_jobs=3"]
+        returns = [-1000 + 200 * i + off for i in range(5)]
+        _make_run(out / "Pendulum-v1" / "cbdpi" / str(seed), "cbdpi", seed, overrides, returns, 100 + 10 * seed)
+    for seed, off in enumerate(OFFSETS["ablation"]):
+        overrides = ["env=Pendulum-v1", "algo=cbdpi", f"seed={seed}", "network.dueling=false"]
+        returns = [-1200 + 200 * i + off for i in range(4 if seed == 2 else 5)]
+        _make_run(out / "Pendulum-v1" / "ablation" / str(seed), "cbdpi", seed, overrides, returns, 200)
+    return out
+
+
+def test_load_runs_labels_and_skips_runs_without_returns(runs_dir, capsys):
+    empty = runs_dir / "Pendulum-v1" / "crashed" / "0"
+    _make_run(empty, "sac", 0, ["algo=sac"], [], 1.0)  # eval_returns: []
+    runs = run_logs.load_runs([runs_dir])
+    assert len(runs) == 6
+    assert {run.label for run in runs} == {"cbdpi", "cbdpi network.dueling=false"}
+    assert "crashed/0: no evaluation returns, skipped" in capsys.readouterr().err
+    assert run_logs.run_label("sac", ["seed=3", "hydra/launcher=joblib", "+logger.backend=csv"]) == "sac"
+
+
+def test_evaluation_returns_between_and_at_evaluations(runs_dir):
+    runs = {(run.label, run.seed): run for run in run_logs.load_runs([runs_dir])}
+    base = runs["cbdpi", 0]  # -1100, -900, -700, -500, -300 at 1000 ... 5000
+    assert base.value_at(2500) == pytest.approx(-800.0) and base.value_at(5000) == -300.0
+    assert base.value_at(999) is None and base.value_at(5001) is None
+    assert base.first_step_reaching(-400) == 5000 and base.first_step_reaching(0) is None
+    stopped = runs["cbdpi network.dueling=false", 2]  # -900, -700, -500, -300, then stopped at 4000
+    assert stopped.frames == 4000 and stopped.value_at(5000) is None and stopped.first_step_reaching(-400) == 4000
+
+
+def test_no_run_found_raises_no_runs_error(tmp_path):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(run_logs.NoRunsError, match="no run directory with evaluation returns found under"):
+        run_logs.load_runs([tmp_path / "empty"])
+
+
+def test_a_run_and_its_copy_count_once_the_longer_kept(runs_dir, tmp_path, capsys):
+    copy = tmp_path / "export" / "cbdpi" / "0"
+    shutil.copytree(runs_dir / "Pendulum-v1" / "cbdpi" / "0", copy)
+    summary = json.loads((copy / "summary.json").read_text())
+    (copy / "summary.json").write_text(
+        json.dumps(summary | {"frames": 4000, "eval_returns": summary["eval_returns"][:4]})
+    )
+    runs = run_logs.load_runs([copy, runs_dir])
+    assert len(runs) == 6
+    [seed0] = [r for r in runs if r.label == "cbdpi" and r.seed == 0]
+    assert seed0.frames == 5000 and seed0.path == runs_dir / "Pendulum-v1" / "cbdpi" / "0"
+    assert f"{copy}: the same run as" in capsys.readouterr().err
+
+
+def _write_train_episodes(run_dir: Path, env: str, rows):
+    csv_path = run_dir / f"cbdpi_{env}" / "scalars" / "train" / "episode_return.csv"
+    csv_path.parent.mkdir(parents=True)
+    csv_path.write_text("".join(f"{step},{value}\n" for step, value in rows))
+
+
+def test_smoothed_training_return_and_its_crossings_hand_computed(tmp_path):
+    # window 2: seed 0's episodes -120, -110, -80, 20, 60 end at 100, 300, 600, 900, 1000, so its
+    # means are -115 @300, -95 @600, -30 @900, 40 @1000; seed 1's -130, -130, -90, -50 give
+    # -130 @400, -110 @500, -70 @800
+    env = "BipedalWalker-v3"
+    episodes = {
+        0: [(100, -120.0), (300, -110.0), (600, -80.0), (900, 20.0), (1000, 60.0)],
+        1: [(200, -130.0), (400, -130.0), (500, -90.0), (800, -50.0)],
+    }
+    for seed, rows in episodes.items():
+        run_dir = tmp_path / env / "cbdpi" / str(seed)
+        _make_run(run_dir, "cbdpi", seed, ["algo=cbdpi"], [-100.0, -90.0], 10, env=env)
+        _write_train_episodes(run_dir, env, rows)
+    runs = run_logs.load_runs([tmp_path])
+    seed0 = next(r for r in runs if r.seed == 0)
+    steps, values = seed0.smoothed_train(window=2)
+    assert steps.tolist() == [300, 600, 900, 1000] and values.tolist() == [-115, -95, -30, 40]
+    assert seed0.first_smoothed_train_step(-100, window=2) == 600
+    assert seed0.first_smoothed_train_step(0, window=2) == 1000
+    assert seed0.smoothed_train_at(250, window=2) is None  # no full window yet
+    assert seed0.smoothed_train_at(2000, window=2) == 40 and seed0.smoothed_train_at(2001, window=2) is None
+    in_flight = tmp_path / env / "cbdpi" / "2"  # no summary.json yet: reached its last logged step
+    _make_run(in_flight, "cbdpi", 2, ["algo=cbdpi"], [-100.0], 10, env=env)
+    # what a run stopped by a signal leaves; resumed, it logs on past it: the CSV logs are newer
+    (in_flight / "summary.json").write_text(json.dumps({"interrupted": True, "frames": 100, "eval_returns": []}))
+    (in_flight / "cbdpi_BipedalWalker-v3" / "scalars" / "eval").mkdir(parents=True)
+    (in_flight / "cbdpi_BipedalWalker-v3" / "scalars" / "eval" / "return.csv").write_text("500,-100.0\n")
+    _write_train_episodes(in_flight, env, [(300, -90.0), (700, -70.0)])
+    [running] = [r for r in run_logs.load_runs([in_flight]) if r.seed == 2]
+    assert running.frames == 700 and running.smoothed_train_at(700, window=2) == -80
+    assert running.smoothed_train_at(701, window=2) is None  # not held past where the run is
+
+
+def test_share_of_episodes_the_env_ended_logged_or_derived_from_episode_lengths(tmp_path):
+    env = "BipedalWalker-v3"
+    one_by_one = {"num_envs": 1, "max_episode_steps": 100}
+    # seed 0 did not log it: episodes end at 100, 200, 230, 260 -> lengths 100, 100, 30, 30 ->
+    # ended by the env (shorter than the 100-step limit): no, no, yes, yes
+    derived = tmp_path / env / "cbdpi" / "0"
+    _make_run(derived, "cbdpi", 0, ["algo=cbdpi"], [-100.0, -90.0], 10, env=env)
+    config = yaml.safe_load((derived / "config.yaml").read_text())
+    config["env"].update(one_by_one)
+    config["collector"] = {"frames_per_batch": 1, "num_collectors": 1}
+    (derived / "config.yaml").write_text(yaml.safe_dump(config))
+    _write_train_episodes(derived, env, [(100, -50.0), (200, -40.0), (230, -120.0), (260, -110.0)])
+    # seed 1 logged it (train.py's train/episode_terminated), which wins over any derivation
+    logged = tmp_path / env / "cbdpi" / "1"
+    _make_run(logged, "cbdpi", 1, ["algo=cbdpi"], [-100.0, -90.0], 10, env=env)
+    _write_train_episodes(logged, env, [(100, -50.0), (130, -120.0)])
+    (logged / f"cbdpi_{env}" / "scalars" / "train" / "episode_terminated.csv").write_text("100,0.0\n130,1.0\n")
+    runs = {run.seed: run for run in run_logs.load_runs([tmp_path])}
+    assert [ended for _, ended in runs[0].train_terminated] == [0.0, 0.0, 1.0, 1.0]
+    assert runs[1].train_terminated == ((100.0, 0.0), (130.0, 1.0))
+    assert runs[0].terminated_share_at(230, window=2) == 0.5 and runs[0].terminated_share_at(260, window=2) == 1.0
+    # an env whose episodes all ran to the time limit (Pendulum never terminates): never ended early
+    pendulum = tmp_path / "Pendulum-v1" / "cbdpi" / "0"
+    _make_run(pendulum, "cbdpi", 0, ["algo=cbdpi"], [-100.0, -90.0], 10)
+    (pendulum / "config.yaml").write_text(yaml.safe_dump({**config, "env": {"name": "Pendulum-v1", **one_by_one}}))
+    _write_train_episodes(pendulum, "Pendulum-v1", [(100, -50.0), (200, -40.0)])
+    assert not run_logs.load_run(pendulum).ended_early and run_logs.load_run(derived).ended_early
+    # several envs per collector: episode lengths cannot be read off the end steps: unknown
+    config["env"]["num_envs"] = 4
+    (derived / "config.yaml").write_text(yaml.safe_dump(config))
+    assert run_logs.load_run(derived).train_terminated == ()
+    # a registered Gymnasium env without its own limit in the config: the registry's (1600 steps)
+    cfg = OmegaConf.create({"env": {"name": env, "constructor": "torchrl.envs.GymEnv", "max_episode_steps": None}})
+    assert run_logs._time_limit(cfg) == 1600
+    cfg.env.max_episode_steps = 500
+    assert run_logs._time_limit(cfg) == 500
