@@ -3,6 +3,7 @@
 import pytest
 import torch
 
+from cbdpi.algo.loss import eq4_targets, eq5_targets
 from conftest import make_loss
 
 
@@ -86,6 +87,18 @@ def test_eq4_targets_and_stabilisation_hand_computed():
     torch.testing.assert_close(targets[..., 0], expected)
 
 
+def test_eq4_and_eq5_arithmetic_on_numbers():
+    q, reward, v_next = torch.tensor([1.0, 1.0]), torch.tensor([2.0, 2.0]), torch.tensor([3.0, 3.0])
+    terminated = torch.tensor([False, True])
+    # 1 + 0.5 (2 + 0.9 * 3 - 1) = 2.85; terminal: 1 + 0.5 (2 - 1) = 1.5
+    torch.testing.assert_close(
+        eq4_targets(q, reward, v_next, terminated, alpha=0.5, gamma=0.9), torch.tensor([2.85, 1.5])
+    )
+    probs = torch.tensor([[0.95, 0.05], [0.5, 0.5]])
+    torch.testing.assert_close(eq5_targets(probs, 0.1, clip=True), torch.tensor([[1.0, 0.0], [0.6, 0.4]]))
+    torch.testing.assert_close(eq5_targets(probs, 0.1, clip=False), torch.tensor([[1.05, -0.05], [0.6, 0.4]]))
+
+
 def test_next_state_value_is_max_over_decoded_samples_of_min_q(monkeypatch):
     loss = make_loss(num_critics=2, obs_dim=3, action_dim=2)
     next_obs = torch.randn(2, 4, 3)
@@ -126,14 +139,14 @@ def test_greedy_actions_pick_best_uniform_candidate():
     loss = make_loss(num_critics=2, obs_dim=3, action_dim=2, greedy_q="min")
     obs = torch.randn(2, 4, 3)
     candidates = torch.rand(2, 4, 7, 2) * 2 - 1
-    greedy = loss.greedy_actions(obs, candidates)
+    greedy, _ = loss.greedy_actions_and_spread(obs, candidates)
     q = torch.minimum(loss.critics.q_a(obs, candidates), loss.critics.q_b(obs, candidates))
     best = candidates.gather(2, q.argmax(-1)[..., None, None].expand(2, 4, 1, 2)).squeeze(2)
     torch.testing.assert_close(greedy, best)
     loss.greedy_q = "q_a"
     q = loss.critics.q_a(obs, candidates)
     best = candidates.gather(2, q.argmax(-1)[..., None, None].expand(2, 4, 1, 2)).squeeze(2)
-    torch.testing.assert_close(loss.greedy_actions(obs, candidates), best)
+    torch.testing.assert_close(loss.greedy_actions_and_spread(obs, candidates)[0], best)
 
 
 def test_q_spread_is_max_minus_min_over_candidates(monkeypatch):

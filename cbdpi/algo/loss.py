@@ -7,11 +7,14 @@ loss term once on a batch, the TorchRL way, as diagnostics.
 
 Equations (paper numbering):
     Eq. 3   ``vae_loss``             L = L_recon + 1/2 L_KL
-    Eq. 4   ``critic_targets``       Q = Q^A + alpha (r + gamma V(s') - Q^A),
+    Eq. 4   ``eq4_targets``          Q = Q^A + alpha (r + gamma V(s') - Q^A),
             ``next_state_value``     V(s') = max over VAE samples a' of min_l Q^l(s', a')
     3.2.1   ``critic_targets``       S' = {S, S}, A' = {A, uniform}, Q' = {Eq. 4, Q^A(S, uniform)}
-    3.3     ``greedy_actions``       best of uniform actions under Q^A or min(Q^A, Q^B)
-    Eq. 5   ``actor_targets``        P+ += lambda on greedy actions, P- -= lambda on counter-examples
+    3.3     ``greedy_actions_and_spread``  best of uniform actions under Q^A or min(Q^A, Q^B)
+    Eq. 5   ``eq5_targets``          P+ += lambda on greedy actions, P- -= lambda on counter-examples
+
+The arithmetic of Eq. 4 and Eq. 5 is in functions of tensors (``eq4_targets``, ``eq5_targets``),
+checkable by hand without a network; the loss module's methods feed them the networks' outputs.
 """
 
 from __future__ import annotations
@@ -46,6 +49,36 @@ def actor_mse(actor_network: DiscriminatorNetwork, obs, actions, targets) -> tor
 def vae_elbo_loss(vae: ConditionalVAE, obs, action, eps) -> torch.Tensor:
     """Eq. 3 (the total only), in the ``fn(module, *data)`` form the fits take."""
     return vae.loss(obs, action, eps)[0]
+
+
+def eq4_targets(q_executed, reward, v_next, terminated, alpha: float, gamma: float) -> torch.Tensor:
+    """Eq. 4: Q = Q^A(s, a) + alpha (r + gamma V(s') - Q^A(s, a)); a terminal transition
+    bootstraps 0 (a time limit bootstraps normally). Elementwise on matching shapes."""
+    bootstrap = gamma * (~terminated).to(reward.dtype) * v_next
+    return q_executed + alpha * (reward + bootstrap - q_executed)
+
+
+def eq5_targets(probs: torch.Tensor, actor_lambda: float, clip: bool) -> torch.Tensor:
+    """Eq. 5 on ``probs: [..., 2]`` = pi(s, A*), pi(s, Â): +lambda on the greedy action, -lambda on
+    the counter-example; ``clip`` to [0, 1], the range of the sigmoid pi can reach."""
+    step = torch.tensor([actor_lambda, -actor_lambda], dtype=probs.dtype, device=probs.device)
+    targets = probs + step
+    return targets.clamp(0.0, 1.0) if clip else targets
+
+
+def read_batch(batch: TensorDictBase, keys, num_critics: int, device) -> dict[str, torch.Tensor]:
+    """A ``[Nc, N]`` (or ``[N]``: shared by all critics) batch read with the loss's ``keys``, on
+    ``device`` (the replay buffer stores on the host)."""
+    if batch.ndim == 1:
+        batch = batch.expand(num_critics, *batch.shape)
+    batch = batch.to(device)
+    return {
+        "obs": batch[keys.observation].float(),
+        "action": batch[keys.action].float(),
+        "reward": batch["next", keys.reward].float().reshape(batch.shape),
+        "next_obs": batch["next", keys.observation].float(),
+        "terminated": batch["next", keys.terminated].bool().reshape(batch.shape),
+    }
 
 
 class CBDPILoss(LossModule):
@@ -129,10 +162,6 @@ class CBDPILoss(LossModule):
         self.candidates = CandidateEvaluator(self.fused, hidden=critics.q_a.advantage.w_state.shape[-1])
         self._set_in_keys()
 
-    @property
-    def num_critics(self) -> int:
-        return self.critics.num_critics
-
     def _set_in_keys(self):
         keys = self.tensor_keys
         self._in_keys = [
@@ -184,31 +213,19 @@ class CBDPILoss(LossModule):
         actions = torch.stack([action, uniform_actions], dim=2)
         q_a = self.critics.q_a(obs, actions)
         v_next = self.next_state_value(next_obs, z)
-        bootstrap = self.gamma * (~terminated).to(reward.dtype) * v_next
-        q_executed = q_a[..., 0]
-        target = q_executed + self.alpha * (reward + bootstrap - q_executed)
+        target = eq4_targets(q_a[..., 0], reward, v_next, terminated, self.alpha, self.gamma)
         if not self.stabilize:
             return actions[:, :, :1], target.unsqueeze(-1)
         return actions, torch.stack([target, q_a[..., 1]], dim=-1)
 
-    def critic_loss(self, obs: torch.Tensor, actions: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
-        """``critic_mse`` of the current Q^A slot."""
-        return critic_mse(self.critics.q_a, obs, actions, targets)
-
     # ----------------------------------------------------------------------------- 3.3, Eq. 5
-    @torch.no_grad()
-    def greedy_actions(self, obs: torch.Tensor, candidates: torch.Tensor) -> torch.Tensor:
-        """``a* = argmax over uniform candidates`` (3.3), ``candidates: [Nc, N, K, A] -> [Nc, N, A]``."""
-        return self.greedy_actions_and_spread(obs, candidates)[0]
-
     @torch.no_grad()
     def greedy_actions_and_spread(
         self, obs: torch.Tensor, candidates: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """``greedy_actions`` and ``q_spread: [Nc, N]``, the max minus the min of the greedy step's Q
-        over each state's candidates: how much of the dueling head's range rho (3.2.2) the
-        critics use. Near rho, the sigmoid saturates and rho is too small for the rewards;
-        near 0, the critics cannot tell actions apart yet (docs/algorithm.md, choice 9)."""
+        """3.3's ``a* = argmax over uniform candidates: [Nc, N, K, A] -> [Nc, N, A]``, and ``q_spread:
+        [Nc, N]``, the max minus the min of its Q over each state's candidates: how much of the
+        dueling head's range rho (3.2.2) the critics use (docs/algorithm.md, choice 9)."""
         q_b = self.critics.q_b if self.greedy_q == "min" else None
         best, index, low = self.candidates.best_and_min(self.critics.q_a, q_b, obs, candidates)
         greedy = candidates.gather(2, index[..., None, None].expand(*index.shape, 1, candidates.shape[-1]))
@@ -223,30 +240,12 @@ class CBDPILoss(LossModule):
         Returns ``actions: [N, 2, A]`` = A' = {A*, Â} and ``targets: [N, 2]`` = P' after Eq. 5.
         """
         actions = torch.stack([greedy, counter_examples], dim=1)
-        probs = self.actor_network(obs, actions)
-        step = torch.tensor([self.actor_lambda, -self.actor_lambda], dtype=probs.dtype, device=probs.device)
-        targets = probs + step
-        return actions, targets.clamp(0.0, 1.0) if self.clip_actor_targets else targets
-
-    def actor_loss(self, obs: torch.Tensor, actions: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
-        """``actor_mse`` of the actor network."""
-        return actor_mse(self.actor_network, obs, actions, targets)
+        return actions, eq5_targets(self.actor_network(obs, actions), self.actor_lambda, self.clip_actor_targets)
 
     # ------------------------------------------------------------------------------ TorchRL API
     def batch_tensors(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
-        """Read a ``[Nc, N]`` (or ``[N]``: shared by all critics) batch with ``tensor_keys``, on the
-        loss's device."""
-        keys = self.tensor_keys
-        if batch.ndim == 1:
-            batch = batch.expand(self.num_critics, *batch.shape)
-        batch = batch.to(self.action_box.low.device)  # the replay buffer stores on the host
-        return {
-            "obs": batch[keys.observation].float(),
-            "action": batch[keys.action].float(),
-            "reward": batch["next", keys.reward].float().reshape(batch.shape),
-            "next_obs": batch["next", keys.observation].float(),
-            "terminated": batch["next", keys.terminated].bool().reshape(batch.shape),
-        }
+        """``read_batch`` with this loss's keys and device."""
+        return read_batch(batch, self.tensor_keys, self.critics.num_critics, self.action_box.low.device)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Diagnostics, the TorchRL way: every loss term once on a ``[Nc, N]`` (or ``[N]``) batch,
@@ -269,8 +268,8 @@ class CBDPILoss(LossModule):
             noise["vae_z"][0],
             noise["stabilize_actions"][0],
         )
-        out["loss_critic"] = self.critic_loss(data["obs"], actions, targets)
-        greedy = self.greedy_actions(data["obs"], noise["greedy_candidates"])
+        out["loss_critic"] = critic_mse(self.critics.q_a, data["obs"], actions, targets)
+        greedy, _ = self.greedy_actions_and_spread(data["obs"], noise["greedy_candidates"])
         obs_flat = data["obs"].reshape(nc * n, -1)
         if isinstance(self.actor_network, ConditionalVAE):  # actor.kind=vae (ablation of 4.3)
             eps = torch.randn(nc * n, self.actor_network.latent_dim, device=obs_flat.device)
@@ -279,7 +278,7 @@ class CBDPILoss(LossModule):
         actor_actions, actor_targets = self.actor_targets(
             obs_flat, greedy.reshape(nc * n, -1), noise["counter_examples"].reshape(nc * n, -1)
         )
-        out["loss_actor"] = self.actor_loss(obs_flat, actor_actions, actor_targets)
+        out["loss_actor"] = actor_mse(self.actor_network, obs_flat, actor_actions, actor_targets)
         return out
 
 

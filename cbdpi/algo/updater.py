@@ -80,7 +80,7 @@ class CBDPIUpdater:
 
     def sample(self, replay_buffer) -> TensorDictBase:
         """One batch of ``batch_size`` experiences per critic: a ``[Nc, N]`` tensordict."""
-        nc, n = self.loss.num_critics, self.batch_size
+        nc, n = self.loss.critics.num_critics, self.batch_size
         return replay_buffer.sample(nc * n).reshape(nc, n)
 
     def update(self, batch: TensorDictBase, noise: dict | None = None) -> TensorDict:
