@@ -288,15 +288,26 @@ def _training_table(
     header += [] if threshold is None else [f"eval ≥ {threshold:g}"]
     header += [f"falls after {_k(env_steps[0])}"] if falls else []
     lines = [
-        f"\nTraining episodes: the return of {window} consecutive training episodes, IQM [95% CI] (seeds); "
-        "train ≥ X: the first env step at which it is ≥ X, median (each seed's step; crossed/seeds); "
-        + ("" if threshold is None else f"eval ≥ {threshold:g}: the first evaluation step at that return or better; ")
-        + (
-            "falls: training episodes the env ended before its time limit, of all that ended, summed over seeds."
-            if falls
-            else ""
+        "\nTraining episodes: "
+        + "; ".join(
+            [
+                f"the return of {window} consecutive training episodes, IQM [95% CI] (seeds)",
+                "train ≥ X: the first env step at which it is ≥ X, median (each seed's step; crossed/seeds)",
+                *(
+                    []
+                    if threshold is None
+                    else [f"eval ≥ {threshold:g}: the first evaluation step at that return or better"]
+                ),
+                *(
+                    [
+                        "falls: training episodes the env ended before its time limit, of all that ended, summed over seeds"
+                    ]
+                    if falls
+                    else []
+                ),
+            ]
         )
-        + "\n",
+        + ".\n",
         "| " + " | ".join(header) + " |",
         "|" + "---|" * len(header),
     ]
@@ -446,6 +457,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         help=f"the evaluation return whose first step the training table gives (default: {THRESHOLDS})",
     )
     parser.add_argument("--train-window", type=int, default=SMOOTH, help="training episodes per trailing mean")
+    parser.add_argument(
+        "--name",
+        action="append",
+        default=[],
+        metavar="LABEL=NAME",
+        help="show a label under another name, e.g. a long list of overrides as 'cbdpi (tuned)' (repeatable)",
+    )
     args = parser.parse_args(argv)
     try:
         steps = dict(parse_steps(value) for value in args.steps)
@@ -460,6 +478,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except NoRunsError as err:
         print(f"cbdpi.analysis: error: {err}", file=sys.stderr)
         return 2
+    names = dict(item.split("=", 1) for item in args.name if "=" in item)
+    for run in runs:
+        run.label = names.get(run.label, run.label)
     episodes = episode_table(runs)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     for env, labels in group(runs).items():

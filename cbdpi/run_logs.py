@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import json
 import math
 import sys
@@ -64,6 +65,8 @@ class Run:
     # (env step, 1.0 or 0.0) of every training episode: ended by the env rather than by its time
     # limit (empty: neither logged nor derivable, see ``_terminations``)
     train_terminated: tuple[tuple[float, float], ...] = ()
+    # a digest of what the run measures: its config without the keys IGNORED_OVERRIDES names
+    setting: str = ""
 
     @property
     def ended_early(self) -> bool:
@@ -142,6 +145,20 @@ def _normalised(override: str) -> str:
     # Hydra writes a multirun job's `x=false` as `x=False`: one setting, one label
     key, sep, value = override.partition("=")
     return f"{key}={value.lower()}" if sep and value in ("True", "False") else override
+
+
+def _setting(cfg) -> str:
+    """``Run.setting`` of a config: two runs of one seed that differ in anything else are two runs,
+    whatever their labels say (a setting given in an experiment file is not an override)."""
+    data = OmegaConf.to_container(cfg, resolve=False)
+    for key in IGNORED_OVERRIDES:
+        *parents, leaf = key.rstrip("./").split(".")
+        node = data
+        for part in parents:
+            node = node.get(part) if isinstance(node, dict) else None
+        if isinstance(node, dict):
+            node.pop(leaf, None)
+    return hashlib.sha1(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:12]
 
 
 def _find_run_dirs(path: Path) -> list[Path]:
@@ -239,13 +256,14 @@ def load_run(run_dir: str | Path) -> Run | None:
         seconds=summary.get("seconds"),
         train_episodes=train_episodes,
         train_terminated=_terminations(run_dir, cfg, train_episodes),
+        setting=_setting(cfg),
         frames=summary.get("frames", max([steps[-1], *(step for step, _ in train_episodes[-1:])])),
     )
 
 
 def load_runs(paths: Sequence[str | Path]) -> list[Run]:
     """Every run under ``paths`` (run directories or folders holding them, searched recursively).
-    One seed of one label counts once: where two directories hold it (a run and its exported
+    One seed of one setting counts once: where two directories hold it (a run and its exported
     copy), the one that reached more env steps is kept, with a warning line.
 
     Raises ``NoRunsError`` when none has evaluation returns."""
@@ -262,7 +280,7 @@ def load_runs(paths: Sequence[str | Path]) -> list[Run]:
             run = load_run(run_dir)
             if run is None:
                 continue
-            key = (run.env, run.label, run.seed if run.seed is not None else str(run.path))
+            key = (run.env, run.label, run.setting, run.seed if run.seed is not None else str(run.path))
             kept = runs.get(key)
             if kept is not None:
                 longer, shorter = (run, kept) if (run.frames or 0) > (kept.frames or 0) else (kept, run)
@@ -271,7 +289,26 @@ def load_runs(paths: Sequence[str | Path]) -> list[Run]:
             runs[key] = run
     if not runs:
         raise NoRunsError(f"no run directory with evaluation returns found under {', '.join(map(str, paths))}")
-    return list(runs.values())
+    return _told_apart(list(runs.values()))
+
+
+def _told_apart(runs: list[Run]) -> list[Run]:
+    """Runs whose label is shared by several settings (e.g. an experiment file's, which the
+    command line does not show) get their setting's folder name in the label: ``cbdpi
+    (cbdpi_tuned)``; where folder names do not tell the settings apart, the setting's digest."""
+    by_label: dict[tuple[str, str], list[Run]] = {}
+    for run in runs:
+        by_label.setdefault((run.env, run.label), []).append(run)
+    for group in by_label.values():
+        if len({run.setting for run in group}) == 1:
+            continue
+        folder_settings: dict[str, set[str]] = {}
+        for run in group:
+            folder_settings.setdefault(run.path.parent.name, set()).add(run.setting)
+        by_folder = all(len(found) == 1 for found in folder_settings.values())
+        for run in group:
+            run.label = f"{run.label} ({run.path.parent.name if by_folder else run.setting})"
+    return runs
 
 
 def parse_thresholds(values: Iterable[str], option: str = "--threshold") -> dict[str, float]:

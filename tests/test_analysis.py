@@ -101,6 +101,10 @@ def test_the_command_writes_the_table_and_a_figure_per_env(tmp_path):
     out = tmp_path / "out" / "peers"
     assert analysis.main([str(tmp_path / "runs"), "--out", str(out), "--steps", "50000"]) == 0
     assert "| td3 (`" in Path(f"{out}.md").read_text()
+    assert (
+        analysis.main([str(tmp_path / "runs"), "--out", str(out), "--steps", "50000", "--name", "td3=TD3 (zoo)"]) == 0
+    )
+    assert "| TD3 (zoo) (`" in Path(f"{out}.md").read_text() and "| td3 (`" not in Path(f"{out}.md").read_text()
     assert Path(f"{out}_BipedalWalker-v3.png").stat().st_size > 0
     assert analysis.main([str(tmp_path / "empty"), "--out", str(out)]) == 2
 

@@ -70,6 +70,18 @@ def test_evaluation_returns_between_and_at_evaluations(runs_dir):
     assert stopped.frames == 4000 and stopped.value_at(5000) is None and stopped.first_step_reaching(-400) == 4000
 
 
+def test_one_label_of_two_settings_is_told_apart_by_folder(tmp_path):
+    # two experiments whose settings live in their files: both runs are labelled "cbdpi" by their
+    # overrides, but their configs differ, so neither is taken for a copy of the other
+    for folder, critics in (("cbdpi_tuned", 2), ("cbdpi_cpu", 4)):
+        run_dir = tmp_path / folder / "0"
+        _make_run(run_dir, "cbdpi", 0, ["+experiment=x", "seed=0"], [-100.0], 10)
+        config = yaml.safe_load((run_dir / "config.yaml").read_text()) | {"critics": critics}
+        (run_dir / "config.yaml").write_text(yaml.safe_dump(config))
+    runs = run_logs.load_runs([tmp_path])
+    assert sorted(run.label for run in runs) == ["cbdpi (cbdpi_cpu)", "cbdpi (cbdpi_tuned)"]
+
+
 def test_no_run_found_raises_no_runs_error(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(run_logs.NoRunsError, match="no run directory with evaluation returns found under"):
