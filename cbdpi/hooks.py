@@ -158,11 +158,13 @@ class Checkpoints(Hook):
     def __init__(self, interval: int):
         self.interval = interval
         self.saved_at: int | None = None  # the frame of the newest checkpoint this process wrote
+        self.saved_evaluations = 0  # how many evaluations it holds
 
     def save(self, run, learning_state: dict | None = None) -> str:
         """Save the run at its current frame (``learning_state``: default the live one); its folder."""
         counters = run.counters
         self.saved_at, counters.seconds = counters.frames, run.clock.seconds()
+        self.saved_evaluations = len(counters.eval_returns)
         state = {
             **(learning_state or run.learning_state()),
             "frames": counters.frames,
@@ -176,7 +178,9 @@ class Checkpoints(Hook):
             self.save(run)
 
     def at_end(self, run, metrics: dict) -> None:
-        if "eval/return" in metrics or self.saved_at != run.counters.frames:  # not twice for one state
+        # not twice for one state: again at a saved frame only if an evaluation came after the save
+        counters = run.counters
+        if self.saved_at != counters.frames or self.saved_evaluations != len(counters.eval_returns):
             self.save(run)
 
 

@@ -118,22 +118,20 @@ def test_evaluation_on_its_interval_and_at_the_end_unless_just_done(monkeypatch)
 
 def test_checkpoints_on_their_interval_and_once_at_the_end(monkeypatch):
     saved = []
-    monkeypatch.setattr(
-        Checkpoints,
-        "save",
-        lambda self, run, state=None: (
-            saved.append(run.counters.frames),
-            setattr(self, "saved_at", run.counters.frames),
-        ),
-    )
+    monkeypatch.setattr("cbdpi.hooks.save_checkpoint", lambda run_dir, state, buffer: saved.append(state["frames"]))
+    monkeypatch.setattr("cbdpi.hooks.env_state", lambda env: {})
     run, checkpoints = stand_in_run(), Checkpoints(interval=4)
+    run.run_dir, run.env, run.replay_buffer, run.learning_state = None, None, None, dict
     for frame in range(1, 9):
         run.counters.frames = frame
         checkpoints.after_batch(run, {})
     checkpoints.at_end(run, {})
     assert saved == [4, 8]  # not twice for frame 8
-    checkpoints.at_end(run, {"eval/return": 1.0})
-    assert saved == [4, 8, 8]  # a final evaluation changed the counters: saved again
+    run.counters.eval_returns.append([8, 1.0])  # the final evaluation, after the save at 8
+    checkpoints.at_end(run, {})
+    assert saved == [4, 8, 8]  # it changed the counters: saved again
+    checkpoints.at_end(run, {})
+    assert saved == [4, 8, 8]
 
 
 def test_logging_writes_each_scalar_at_the_run_frame():
