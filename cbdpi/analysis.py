@@ -247,16 +247,17 @@ def format_tables(
     runs_df = run_table(runs, commits)
     out = []
     for env, labels in group(runs).items():
-        env_steps = steps.get(env) or steps.get(None) or sorted({int(s) for r in runs for s in r.steps[-1:]})
+        env_runs = [run for group_runs in labels.values() for run in group_runs]
+        env_steps = steps.get(env) or steps.get(None) or sorted({int(s) for r in env_runs for s in r.steps[-1:]})
         out.append(f"## {env}\n")
         header = ["label", "seeds", *map(_k, env_steps), "h / 100k steps", "grad steps / env step"]
         out.append("| " + " | ".join(header) + " |")
         out.append("|" + "---|" * len(header))
         for label, group_runs in labels.items():
             table = runs_df[(runs_df.env == env) & (runs_df.label == label)]
-            commits = ", ".join(sorted({c for c in table.commit if c})) or "?"
+            ran = ", ".join(sorted({c for c in table.commit if c})) or "?"
             cells = [_cell(group_runs, s) for s in env_steps]
-            row = [f"{label} (`{commits}`)", str(len(group_runs)), *cells, _hours_per_100k(table), _grad_steps(table)]
+            row = [f"{label} (`{ran}`)", str(len(group_runs)), *cells, _hours_per_100k(table), _grad_steps(table)]
             out.append("| " + " | ".join(row) + " |")
         for label, values in PUBLISHED.get(env, {}).items():
             cells = [f"{values[s]:.0f}" if s in values else "–" for s in env_steps]
@@ -292,7 +293,7 @@ def _training_table(
         + "; ".join(
             [
                 f"the return of {window} consecutive training episodes, IQM [95% CI] (seeds)",
-                "train ≥ X: the first env step at which it is ≥ X, median (each seed's step; crossed/seeds)",
+                "train ≥ X: the first env step at which it is ≥ X, the median over the seeds that crossed (each one's step; crossed/seeds)",
                 *(
                     []
                     if threshold is None
@@ -403,7 +404,7 @@ def env_figure(env: str, labels: dict[str, list[Run]], episodes: pd.DataFrame, r
         else:  # one seed: its own curve
             axes[0].plot(group_runs[0].steps, group_runs[0].returns, color=color, label=f"{label} (1)")
         mine = episodes[episodes.label == label]
-        for _, seed_episodes in mine.groupby("seed"):
+        for _, seed_episodes in mine.groupby("seed", dropna=False):
             smoothed = _smoothed(seed_episodes["return"].to_numpy(), window)
             axes[1].plot(seed_episodes.episode, smoothed, color=color, lw=0.9, alpha=0.8)
             axes[2].plot(seed_episodes.step, smoothed, color=color, lw=0.9, alpha=0.8)
@@ -478,7 +479,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except NoRunsError as err:
         print(f"cbdpi.analysis: error: {err}", file=sys.stderr)
         return 2
-    names = dict(item.split("=", 1) for item in args.name if "=" in item)
+    names = dict(item.rsplit("=", 1) for item in args.name if "=" in item)  # labels hold "=" themselves
+    unknown = sorted(set(names) - {run.label for run in runs})
+    if unknown or len(names) < len(args.name):
+        parser.error(
+            f"--name: no label {', '.join(map(repr, unknown)) or 'given'}; expected LABEL=NAME of a label the runs have"
+        )
     for run in runs:
         run.label = names.get(run.label, run.label)
     episodes = episode_table(runs)

@@ -153,7 +153,8 @@ class Logging(Hook):
 
 class Checkpoints(Hook):
     """A checkpoint every ``interval`` frames (0: only at the end), and at the end unless the run
-    was saved at that frame; ``save`` also keeps the guard's last good state after a NaN."""
+    was saved at that frame with every evaluation it made; ``save`` also keeps the guard's last
+    good state after a NaN."""
 
     def __init__(self, interval: int):
         self.interval = interval

@@ -147,18 +147,28 @@ def _normalised(override: str) -> str:
     return f"{key}={value.lower()}" if sep and value in ("True", "False") else override
 
 
+# what a run's digest leaves out: what IGNORED_OVERRIDES names, but of the env only its name (the
+# run's ``env`` field): an experiment file's env settings (``env.kwargs``, limits) are the setting
+SETTING_IGNORES = tuple(key for key in IGNORED_OVERRIDES if key != "env") + ("env.name",)
+
+
 def _setting(cfg) -> str:
     """``Run.setting`` of a config: two runs of one seed that differ in anything else are two runs,
-    whatever their labels say (a setting given in an experiment file is not an override)."""
+    whatever their labels say (a setting given in an experiment file is not an override). Runs of
+    one configuration at two commits whose schemas differ (a setting added since) differ too."""
     data = OmegaConf.to_container(cfg, resolve=False)
-    for key in IGNORED_OVERRIDES:
+    for key in SETTING_IGNORES:
         *parents, leaf = key.rstrip("./").split(".")
         node = data
         for part in parents:
             node = node.get(part) if isinstance(node, dict) else None
         if isinstance(node, dict):
             node.pop(leaf, None)
-    return hashlib.sha1(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:12]
+    try:
+        text = json.dumps(data, sort_keys=True, default=str)
+    except TypeError:  # keys of mixed types cannot be sorted: their order as written
+        text = repr(data)
+    return hashlib.sha1(text.encode()).hexdigest()[:12]
 
 
 def _find_run_dirs(path: Path) -> list[Path]:
@@ -284,7 +294,7 @@ def load_runs(paths: Sequence[str | Path]) -> list[Run]:
             kept = runs.get(key)
             if kept is not None:
                 longer, shorter = (run, kept) if (run.frames or 0) > (kept.frames or 0) else (kept, run)
-                _warn(f"{shorter.path}: the same run as {longer.path}, which went further; skipped")
+                _warn(f"{shorter.path}: the same run as {longer.path}, which went as far or further; skipped")
                 run = longer
             runs[key] = run
     if not runs:
@@ -295,19 +305,17 @@ def load_runs(paths: Sequence[str | Path]) -> list[Run]:
 def _told_apart(runs: list[Run]) -> list[Run]:
     """Runs whose label is shared by several settings (e.g. an experiment file's, which the
     command line does not show) get their setting's folder name in the label: ``cbdpi
-    (cbdpi_tuned)``; where folder names do not tell the settings apart, the setting's digest."""
+    (cbdpi_tuned)``; where settings and folder names do not match one to one, the setting's digest."""
     by_label: dict[tuple[str, str], list[Run]] = {}
     for run in runs:
         by_label.setdefault((run.env, run.label), []).append(run)
     for group in by_label.values():
         if len({run.setting for run in group}) == 1:
             continue
-        folder_settings: dict[str, set[str]] = {}
+        pairs = {(run.setting, run.path.parent.name) for run in group}
+        one_to_one = len(pairs) == len({s for s, _ in pairs}) == len({f for _, f in pairs})
         for run in group:
-            folder_settings.setdefault(run.path.parent.name, set()).add(run.setting)
-        by_folder = all(len(found) == 1 for found in folder_settings.values())
-        for run in group:
-            run.label = f"{run.label} ({run.path.parent.name if by_folder else run.setting})"
+            run.label = f"{run.label} ({run.path.parent.name if one_to_one else run.setting})"
     return runs
 
 

@@ -105,6 +105,8 @@ def test_the_command_writes_the_table_and_a_figure_per_env(tmp_path):
         analysis.main([str(tmp_path / "runs"), "--out", str(out), "--steps", "50000", "--name", "td3=TD3 (zoo)"]) == 0
     )
     assert "| TD3 (zoo) (`" in Path(f"{out}.md").read_text() and "| td3 (`" not in Path(f"{out}.md").read_text()
+    with pytest.raises(SystemExit):  # a name for a label the runs do not have
+        analysis.main([str(tmp_path / "runs"), "--out", str(out), "--name", "td3 critics=2=short"])
     assert Path(f"{out}_BipedalWalker-v3.png").stat().st_size > 0
     assert analysis.main([str(tmp_path / "empty"), "--out", str(out)]) == 2
 

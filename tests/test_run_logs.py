@@ -80,6 +80,24 @@ def test_one_label_of_two_settings_is_told_apart_by_folder(tmp_path):
         (run_dir / "config.yaml").write_text(yaml.safe_dump(config))
     runs = run_logs.load_runs([tmp_path])
     assert sorted(run.label for run in runs) == ["cbdpi (cbdpi_cpu)", "cbdpi (cbdpi_tuned)"]
+    # a third folder holding the first's setting: folders no longer name settings one to one, so
+    # each setting is named by its digest, and the two folders of one setting share a label
+    shutil.copytree(tmp_path / "cbdpi_tuned" / "0", tmp_path / "cbdpi_tuned_again" / "1")
+    config = yaml.safe_load((tmp_path / "cbdpi_tuned_again" / "1" / "config.yaml").read_text()) | {"seed": 1}
+    (tmp_path / "cbdpi_tuned_again" / "1" / "config.yaml").write_text(yaml.safe_dump(config))
+    labels = {run.path.parent.name: run.label for run in run_logs.load_runs([tmp_path])}
+    assert labels["cbdpi_tuned"] == labels["cbdpi_tuned_again"] != labels["cbdpi_cpu"]
+    assert labels["cbdpi_tuned"].startswith("cbdpi (") and len(labels["cbdpi_tuned"]) == len("cbdpi (") + 12 + 1
+
+
+def test_env_settings_of_an_experiment_file_make_another_run(tmp_path):
+    for folder, hardcore in (("plain", False), ("hardcore", True)):
+        run_dir = tmp_path / folder / "0"
+        _make_run(run_dir, "cbdpi", 0, ["seed=0"], [-100.0], 10, env="BipedalWalker-v3")
+        config = yaml.safe_load((run_dir / "config.yaml").read_text())
+        config["env"]["kwargs"] = {"hardcore": hardcore}
+        (run_dir / "config.yaml").write_text(yaml.safe_dump(config))
+    assert sorted(run.label for run in run_logs.load_runs([tmp_path])) == ["cbdpi (hardcore)", "cbdpi (plain)"]
 
 
 def test_no_run_found_raises_no_runs_error(tmp_path):
