@@ -1,0 +1,11 @@
+- loss.rho=25.058700796495497
+- loss.alpha=0.33256510331237693
+- loss.actor_lambda=0.4106229534571891
+- critics=4
+- replay_buffer.batch_size=256
+- optim.critic_lr=0.00034022239203108825
+- optim.actor_lr=0.00038158876759938974
+- loss.gamma=0.98
+- schedule.critic_gradient_steps=10
+- +search=cbdpi
+- env=Pendulum-v1

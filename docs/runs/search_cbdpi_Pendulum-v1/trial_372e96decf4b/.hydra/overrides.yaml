@@ -1,0 +1,11 @@
+- loss.rho=3.738429895505514
+- loss.alpha=0.843685722738866
+- loss.actor_lambda=0.1766823299441039
+- critics=2
+- replay_buffer.batch_size=128
+- optim.critic_lr=0.000995901684085473
+- optim.actor_lr=0.0008275231161705908
+- loss.gamma=0.98
+- schedule.critic_gradient_steps=10
+- +search=cbdpi
+- env=Pendulum-v1

@@ -1,0 +1,11 @@
+- loss.rho=1.0924118351371668
+- loss.alpha=0.33649607584082186
+- loss.actor_lambda=0.3368832979964888
+- critics=4
+- replay_buffer.batch_size=128
+- optim.critic_lr=8.53825397550472e-05
+- optim.actor_lr=0.0002213648710800136
+- loss.gamma=0.99
+- schedule.critic_gradient_steps=5
+- +search=cbdpi
+- env=Pendulum-v1

@@ -1,0 +1,11 @@
+- loss.rho=2.151820340091453
+- loss.alpha=0.9895420065185209
+- loss.actor_lambda=0.2304425198027515
+- critics=2
+- replay_buffer.batch_size=128
+- optim.critic_lr=0.0005195982865843369
+- optim.actor_lr=0.0004976582887701114
+- loss.gamma=0.98
+- schedule.critic_gradient_steps=10
+- +search=cbdpi
+- env=Pendulum-v1

@@ -1,0 +1,11 @@
+- loss.rho=4.3831056780269755
+- loss.alpha=0.8177562296085699
+- loss.actor_lambda=0.15250625066639442
+- critics=2
+- replay_buffer.batch_size=128
+- optim.critic_lr=0.0008885143995262623
+- optim.actor_lr=0.0009546183710098616
+- loss.gamma=0.98
+- schedule.critic_gradient_steps=10
+- +search=cbdpi
+- env=Pendulum-v1

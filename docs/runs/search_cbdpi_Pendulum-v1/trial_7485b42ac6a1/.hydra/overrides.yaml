@@ -1,0 +1,11 @@
+- loss.rho=4.121353226995787
+- loss.alpha=0.8237499555573012
+- loss.actor_lambda=0.16965612064657187
+- critics=2
+- replay_buffer.batch_size=128
+- optim.critic_lr=0.0009045822267030842
+- optim.actor_lr=0.0009821026787150031
+- loss.gamma=0.98
+- schedule.critic_gradient_steps=10
+- +search=cbdpi
+- env=Pendulum-v1

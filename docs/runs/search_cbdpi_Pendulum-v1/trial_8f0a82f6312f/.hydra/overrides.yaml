@@ -1,0 +1,11 @@
+- loss.rho=4.309898462132301
+- loss.alpha=0.8092183968690018
+- loss.actor_lambda=0.13025458287520064
+- critics=2
+- replay_buffer.batch_size=128
+- optim.critic_lr=0.0009646936940525715
+- optim.actor_lr=0.0009602603848261229
+- loss.gamma=0.98
+- schedule.critic_gradient_steps=10
+- +search=cbdpi
+- env=Pendulum-v1

@@ -1,0 +1,11 @@
+- loss.rho=2.281136320262392
+- loss.alpha=0.9922169000839547
+- loss.actor_lambda=0.23453782823379052
+- critics=2
+- replay_buffer.batch_size=128
+- optim.critic_lr=0.000556269281998947
+- optim.actor_lr=0.0005138722209493848
+- loss.gamma=0.98
+- schedule.critic_gradient_steps=10
+- +search=cbdpi
+- env=Pendulum-v1
