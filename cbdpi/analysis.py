@@ -106,6 +106,9 @@ def run_table(runs: Sequence[Run], commits: dict[str, str] | None = None) -> pd.
                 # a stopped run's summary times only its last stretch
                 "seconds": summary.get("seconds") if finished else None,
                 "updates": summary.get("updates") if finished else None,
+                "critic_steps": summary.get("updates") * run.critic_steps_per_update
+                if finished and summary.get("updates") is not None
+                else None,
                 "finished": finished,
                 "commit": _commit(run, summary) or (commits or {}).get(run.label),
                 "path": str(run.path),
@@ -228,8 +231,8 @@ def _hours_per_100k(table: pd.DataFrame) -> str:
 
 
 def _grad_steps(table: pd.DataFrame) -> str:
-    done = table.dropna(subset=["updates", "frames"])
-    return "–" if done.empty else f"{(done['updates'] / done['frames']).median():.2f}"
+    done = table.dropna(subset=["critic_steps", "frames"])
+    return "–" if done.empty else f"{(done['critic_steps'] / done['frames']).median():.2f}"
 
 
 def format_tables(
@@ -250,7 +253,7 @@ def format_tables(
         env_runs = [run for group_runs in labels.values() for run in group_runs]
         env_steps = steps.get(env) or steps.get(None) or sorted({int(s) for r in env_runs for s in r.steps[-1:]})
         out.append(f"## {env}\n")
-        header = ["label", "seeds", *map(_k, env_steps), "h / 100k steps", "grad steps / env step"]
+        header = ["label", "seeds", *map(_k, env_steps), "h / 100k steps", "critic gradient steps / env step"]
         out.append("| " + " | ".join(header) + " |")
         out.append("|" + "---|" * len(header))
         for label, group_runs in labels.items():
@@ -266,7 +269,9 @@ def format_tables(
             out.append(f"\n{PUBLISHED_FINAL} (published, not measured here).")
         out.append(
             "\nCells: IQM of the evaluation return [stratified-bootstrap 95% CI] (seeds scored at that step); "
-            "h / 100k steps: median wall time per 100k env steps of the finished runs, one thread each."
+            "h / 100k steps: median wall time per 100k env steps of the finished runs, one thread each; "
+            "critic gradient steps: of each critic (a peer's update is one gradient step of each network, "
+            "CBDPI's a pass of Algorithm 1, `schedule.critic_gradient_steps` of each critic)."
         )
         if reference in labels:
             out.append(_improvement_table(labels, reference, env_steps))

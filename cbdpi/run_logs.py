@@ -67,6 +67,9 @@ class Run:
     train_terminated: tuple[tuple[float, float], ...] = ()
     # a digest of what the run measures: its config without the keys IGNORED_OVERRIDES names
     setting: str = ""
+    # gradient steps of each critic per update: 1 for the peers, Algorithm 1's
+    # ``schedule.critic_gradient_steps`` for CBDPI
+    critic_steps_per_update: int = 1
 
     @property
     def ended_early(self) -> bool:
@@ -267,6 +270,9 @@ def load_run(run_dir: str | Path) -> Run | None:
         train_episodes=train_episodes,
         train_terminated=_terminations(run_dir, cfg, train_episodes),
         setting=_setting(cfg),
+        critic_steps_per_update=int(OmegaConf.select(cfg, "schedule.critic_gradient_steps", default=None) or 1)
+        if str(algo) == "cbdpi"
+        else 1,
         frames=summary.get("frames", max([steps[-1], *(step for step, _ in train_episodes[-1:])])),
     )
 

@@ -30,7 +30,8 @@ def test_probability_of_improvement_on_separated_and_equal_scores():
 
 def _run(path: Path, algo: str, seed: int, returns, episodes=(), env="BipedalWalker-v3", code=None):
     (path / ".hydra").mkdir(parents=True)
-    (path / "config.yaml").write_text(yaml.safe_dump({"algo": algo, "seed": seed, "env": {"name": env}}))
+    config = {"algo": algo, "seed": seed, "env": {"name": env}, "schedule": {"critic_gradient_steps": 10}}
+    (path / "config.yaml").write_text(yaml.safe_dump(config))
     (path / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump([f"algo={algo}", f"seed={seed}"]))
     steps = [25_000 * (i + 1) for i in range(len(returns))]
     summary = {"eval_returns": [[s, r] for s, r in zip(steps, returns)], "frames": steps[-1], "seconds": 3600.0}
@@ -54,6 +55,7 @@ def test_tables_give_iqm_cells_published_anchors_wall_time_and_improvement(tmp_p
     assert rows["tqc"].startswith("| tqc (`2bbee35`) | 3 | 110 [")
     assert "| 210 [" in rows["tqc"] and rows["tqc"].endswith("| 2.0 | 1.00 |")
     assert rows["cbdpi"].startswith("| cbdpi (`a8dd596`) | 3 | -90 [")  # the commit given for runs that lack it
+    assert rows["cbdpi"].endswith("| 2.0 | 10.00 |")  # an update of Algorithm 1: 10 steps of each critic
     assert "| tqc (zoo agent): published, not measured here | 1 | – | 240 | – | – |" in text
     assert "| tqc | 0.00 [0.00, 0.00] | 0.00 [0.00, 0.00] |" in text  # every cbdpi run below every tqc run
 
