@@ -210,6 +210,12 @@ def _steps_cell(steps: Sequence[int | None]) -> str:
     return f"{median} ({each}{len(reached)}/{len(steps)})"
 
 
+def _with_falls(labels: dict[str, list[Run]]) -> bool:
+    """Whether any training episode of the env ended early (never, e.g., on Pendulum): its tables'
+    falls columns."""
+    return any(run.ended_early for runs in labels.values() for run in runs)
+
+
 def _falls_after(runs: Sequence[Run], step: float) -> str:
     """Training episodes ended by a fall after ``step``, of all that ended then, over the runs
     that know how their episodes ended."""
@@ -289,7 +295,7 @@ def _training_table(
     evaluation at ``threshold`` or better, and the falls after the first step column."""
     if not any(run.train_episodes for runs in labels.values() for run in runs):
         return ""
-    falls = any(run.ended_early for runs in labels.values() for run in runs)  # never, e.g., on Pendulum
+    falls = _with_falls(labels)
     header = ["label", *(f"train @ {_k(s)}" for s in env_steps), *(f"train ≥ {v:g}" for v in crossings)]
     header += [] if threshold is None else [f"eval ≥ {threshold:g}"]
     header += [f"falls after {_k(env_steps[0])}"] if falls else []
@@ -332,7 +338,7 @@ def _seed_table(
 ) -> str:
     """One row per run: the numbers an IQM over a few seeds hides."""
     header = ["label", "seed", "commit", "frames", "eval @ " + " / ".join(map(_k, env_steps))]
-    falls = any(run.ended_early for runs in labels.values() for run in runs)
+    falls = _with_falls(labels)
     header += [f"train (last {window} episodes, at step)", *(f"train ≥ {v:g}" for v in crossings)]
     header += ["falls", "hours"] if falls else ["hours"]
     lines = ["\nPer seed:\n", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
