@@ -27,8 +27,6 @@ evaluations): a label's cell names how many seeds it holds.
 from __future__ import annotations
 
 import argparse
-import json
-import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -74,43 +72,23 @@ def _rliable():
     return rly, metrics
 
 
-def _summary(run: Run) -> dict:
-    path = run.path / "summary.json"
-    return json.loads(path.read_text()) if path.is_file() else {}
-
-
-def _commit(run: Run, summary: dict) -> str | None:
-    """The commit the run's code came from: summary.json's ``code_version``, else the newest
-    starting line of its train.log (``... code <sha>``)."""
-    version = summary.get("code_version")
-    log = run.path / "train.log"
-    if not version and log.is_file():
-        found = re.findall(r" code ([0-9a-f]{7,40}(?:\+dirty)?)", log.read_text())
-        version = found[-1] if found else None
-    return version[:7] + ("+dirty" if version.endswith("+dirty") else "") if version else None
-
-
 def run_table(runs: Sequence[Run], commits: dict[str, str] | None = None) -> pd.DataFrame:
     """One row per run: env, label, seed, frames reached, seconds, updates, commit (``commits``:
     label -> commit, for runs whose logs do not record it)."""
     rows = []
     for run in runs:
-        summary = _summary(run)
-        finished = bool(summary) and not summary.get("interrupted", False)
+        finished = run.seconds is not None
         rows.append(
             {
                 "env": run.env,
                 "label": run.label,
                 "seed": run.seed,
                 "frames": run.frames,
-                # a stopped run's summary times only its last stretch
-                "seconds": summary.get("seconds") if finished else None,
-                "updates": summary.get("updates") if finished else None,
-                "critic_steps": summary.get("updates") * run.critic_steps_per_update
-                if finished and summary.get("updates") is not None
-                else None,
+                "seconds": run.seconds,
+                "updates": run.updates,
+                "critic_steps": None if run.updates is None else run.updates * run.critic_steps_per_update,
                 "finished": finished,
-                "commit": _commit(run, summary) or (commits or {}).get(run.label),
+                "commit": run.commit or (commits or {}).get(run.label),
                 "path": str(run.path),
             }
         )

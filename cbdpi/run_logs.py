@@ -15,6 +15,7 @@ import csv
 import hashlib
 import json
 import math
+import re
 import sys
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -57,6 +58,9 @@ class Run:
     steps: np.ndarray  # env steps of the deterministic evaluations, increasing
     returns: np.ndarray  # mean deterministic return at those steps
     seconds: float | None  # wall time from summary.json (None: run not finished)
+    updates: int | None = None  # updates done, from summary.json (None: run not finished)
+    # the commit the run's code came from: summary.json's, else its train.log's newest start line
+    commit: str | None = None
     # (env step, return) of every training episode, from the CSV log (empty: not logged as CSV)
     train_episodes: tuple[tuple[float, float], ...] = ()
     # the env steps the run has reached: summary.json's, or, for a run still in flight, its last
@@ -231,6 +235,17 @@ def _terminations(run_dir: Path, cfg, train_episodes) -> tuple[tuple[float, floa
     return tuple((end, float(length < limit)) for end, length in zip(ends, lengths, strict=True))
 
 
+def _commit(run_dir: Path, summary: dict) -> str | None:
+    """The commit the run's code came from: summary.json's ``code_version``, else the newest
+    starting line of its train.log (``... code <sha>``), shortened to 7 digits."""
+    version = summary.get("code_version")
+    log = run_dir / "train.log"
+    if not version and log.is_file():
+        found = re.findall(r" code ([0-9a-f]{7,40}(?:\+dirty)?)", log.read_text())
+        version = found[-1] if found else None
+    return version[:7] + ("+dirty" if version.endswith("+dirty") else "") if version else None
+
+
 def _eval_returns(run_dir: Path, summary: dict, cfg) -> list[tuple[float, float]]:
     pairs = summary.get("eval_returns") or _csv_log(run_dir, cfg, "eval/return")  # CSV: unfinished run
     return [(float(s), float(r)) for s, r in pairs if r is not None and math.isfinite(float(r))]
@@ -267,6 +282,8 @@ def load_run(run_dir: str | Path) -> Run | None:
         steps=np.asarray(steps, dtype=float),
         returns=np.asarray(returns, dtype=float),
         seconds=summary.get("seconds"),
+        updates=summary.get("updates"),
+        commit=_commit(run_dir, summary),
         train_episodes=train_episodes,
         train_terminated=_terminations(run_dir, cfg, train_episodes),
         setting=_setting(cfg),

@@ -195,3 +195,26 @@ def test_share_of_episodes_the_env_ended_logged_or_derived_from_episode_lengths(
     assert run_logs._time_limit(cfg) == 1600
     cfg.env.max_episode_steps = 500
     assert run_logs._time_limit(cfg) == 500
+
+
+def test_a_stopped_run_has_no_wall_time_and_its_commit_from_the_newest_start(tmp_path):
+    """A stopped run's summary times only its last stretch, so it is not a finished run's time; its
+    commit is the one the newest start line of train.log names (the code that resumed it)."""
+    finished = tmp_path / "finished"
+    _make_run(finished, "sac", 0, ["algo=sac"], [-500.0, -300.0], 120.0)
+    summary = json.loads((finished / "summary.json").read_text()) | {
+        "updates": 40,
+        "code_version": "a8dd596" + "0" * 33,
+    }
+    (finished / "summary.json").write_text(json.dumps(summary))
+    stopped = tmp_path / "stopped"
+    _make_run(stopped, "sac", 1, ["algo=sac"], [-500.0], 60.0)
+    summary = json.loads((stopped / "summary.json").read_text()) | {"interrupted": True, "updates": 20}
+    (stopped / "summary.json").write_text(json.dumps(summary))
+    (stopped / "cbdpi_Pendulum-v1" / "scalars" / "eval").mkdir(parents=True)  # the CSV logs stand in
+    (stopped / "cbdpi_Pendulum-v1" / "scalars" / "eval" / "return.csv").write_text("1000,-500.0\n")
+    (stopped / "train.log").write_text("... starting: code 1111111aaaa\n... resuming: code 2bbee35b66d5+dirty\n")
+    run_a = run_logs.load_run(finished)
+    run_b = run_logs.load_run(stopped)
+    assert (run_a.seconds, run_a.updates, run_a.commit) == (120.0, 40, "a8dd596")
+    assert (run_b.seconds, run_b.updates, run_b.commit) == (None, None, "2bbee35+dirty")
