@@ -14,7 +14,7 @@ env:
 
 - IQM [95% CI] of the evaluation return at each ``--steps``, wall time per 100k env steps,
   gradient steps per env step, the commits the runs ran, published numbers where known (labelled
-  so), and the probability that ``--reference`` improves on each other label;
+  so), and the probability that each ``--reference`` label improves on each other label;
 - the training episodes: IQM of the smoothed training return at the same steps, the first step
   it crosses each ``--train-crossing``, the first evaluation at ``--threshold``, the falls;
 - one row per run.
@@ -222,7 +222,7 @@ def _grad_steps(table: pd.DataFrame) -> str:
 def format_tables(
     runs: Sequence[Run],
     steps: dict[str | None, list[int]],
-    reference: str | None,
+    references: Sequence[str] = (),
     commits: dict | None = None,
     crossings: dict[str, Sequence[float]] | None = None,
     thresholds: dict[str, float] | None = None,
@@ -257,8 +257,9 @@ def format_tables(
             "critic gradient steps: of each critic (a peer's update is one gradient step of each network, "
             "CBDPI's a pass of Algorithm 1, `schedule.critic_gradient_steps` of each critic)."
         )
-        if reference in labels:
-            out.append(_improvement_table(labels, reference, env_steps))
+        for reference in references:
+            if reference in labels:
+                out.append(_improvement_table(labels, reference, env_steps))
         out.append(_training_table(labels, env_steps, crossings.get(env, ()), thresholds.get(env), window))
         out.append(_seed_table(labels, runs_df, env_steps, crossings.get(env, ()), window))
         out.append("")
@@ -424,7 +425,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--steps", action="append", default=[], help="env steps of the table's columns, e.g. ENV=25000,50000"
     )
-    parser.add_argument("--reference", default="cbdpi", help="the label whose probability of improvement is shown")
+    parser.add_argument(
+        "--reference",
+        action="append",
+        default=[],
+        help="a label (after --name) whose probability of improvement on each other label is shown, "
+        "in every env that has it (repeatable; default: cbdpi)",
+    )
     parser.add_argument(
         "--commit",
         action="append",
@@ -476,12 +483,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     for run in runs:
         run.label = names.get(run.label, run.label)
+    references = args.reference or ["cbdpi"]
+    missing = sorted(set(args.reference) - {run.label for run in runs})
+    if missing:
+        parser.error(f"--reference: no label {', '.join(map(repr, missing))} among the runs (after --name)")
     episodes = episode_table(runs)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     for env, labels in group(runs).items():
         plot_env(env, labels, episodes[episodes.env == env], Path(f"{args.out}_{env}.png"), args.train_window)
     commits = dict(item.rsplit(":", 1) for item in args.commit if ":" in item)
-    tables = format_tables(runs, steps, args.reference, commits, crossings, thresholds, args.train_window)
+    tables = format_tables(runs, steps, references, commits, crossings, thresholds, args.train_window)
     Path(f"{args.out}.md").write_text(tables)
     print(f"cbdpi.analysis: {len(runs)} runs; wrote {args.out}.md and {len(group(runs))} figure(s)", file=sys.stderr)
     return 0

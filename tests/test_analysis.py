@@ -49,7 +49,7 @@ def test_tables_give_iqm_cells_published_anchors_wall_time_and_improvement(tmp_p
         _run(tmp_path / "tqc" / str(seed), "tqc", seed, [100 + offset, 200 + offset], code="2bbee35" + "0" * 33)
         _run(tmp_path / "cbdpi" / str(seed), "cbdpi", seed, [-100 + offset, -50 + offset])
     runs = load_runs([tmp_path])
-    text = analysis.format_tables(runs, {None: [25_000, 50_000]}, "cbdpi", {"cbdpi": "a8dd596"})
+    text = analysis.format_tables(runs, {None: [25_000, 50_000]}, ["cbdpi"], {"cbdpi": "a8dd596"})
     rows = {line.split(" (`")[0].strip("| "): line for line in text.splitlines() if line.startswith("| ")}
     # 3 seeds: the IQM is their mean; 1 h for 50k steps is 2 h per 100k; one gradient step per env step
     assert rows["tqc"].startswith("| tqc (`2bbee35`) | 3 | 110 [")
@@ -58,6 +58,9 @@ def test_tables_give_iqm_cells_published_anchors_wall_time_and_improvement(tmp_p
     assert rows["cbdpi"].endswith("| 2.0 | 10.00 |")  # an update of Algorithm 1: 10 steps of each critic
     assert "| tqc (zoo agent): published, not measured here | 1 | – | 240 | – | – |" in text
     assert "| tqc | 0.00 [0.00, 0.00] | 0.00 [0.00, 0.00] |" in text  # every cbdpi run below every tqc run
+    both = analysis.format_tables(runs, {None: [25_000, 50_000]}, ["cbdpi", "tqc", "sac"])  # no sac here: no table
+    assert "P(cbdpi > label)" in both and "P(tqc > label)" in both and "P(sac > label)" not in both
+    assert "| cbdpi | 1.00 [1.00, 1.00] | 1.00 [1.00, 1.00] |" in both
 
 
 def test_training_and_per_seed_tables_hand_computed(tmp_path):
@@ -71,7 +74,7 @@ def test_training_and_per_seed_tables_hand_computed(tmp_path):
         )
     runs = load_runs([tmp_path])
     env = "BipedalWalker-v3"
-    text = analysis.format_tables(runs, {None: [300, 600]}, None, None, {env: [-100.0, 0.0]}, {env: 150.0}, window=2)
+    text = analysis.format_tables(runs, {None: [300, 600]}, (), None, {env: [-100.0, 0.0]}, {env: 150.0}, window=2)
     header = "| label | train @ 0.3k | train @ 0.6k | train ≥ -100 | train ≥ 0 | eval ≥ 150 | falls after 0.3k |"
     assert header in text
     # 3 seeds: the IQM is the mean (-115, -105, -95 and -95, -85, -75); seed 2 crosses -100 at 300,
@@ -84,7 +87,7 @@ def test_training_and_per_seed_tables_hand_computed(tmp_path):
     assert "| tqc | 2 | 2bbee35 | 50000 | – / – | -10 (900) | 300 | – | 2 of 4 | 1.00 |" in text
     # an env none of whose episodes ended early (Pendulum's never do): no falls columns
     _run(tmp_path / "pendulum" / "0", "tqc", 0, [-150.0], [(200, -1200.0, 0.0), (400, -900.0, 0.0)], "Pendulum-v1")
-    text = analysis.format_tables(load_runs([tmp_path]), {None: [400]}, None, window=1)
+    text = analysis.format_tables(load_runs([tmp_path]), {None: [400]}, window=1)
     pendulum = next(section for section in text.split("## ") if section.startswith("Pendulum-v1"))
     assert "| label | train @ 0.4k | eval ≥ -200 |" in pendulum and "falls" not in pendulum
 
@@ -97,7 +100,7 @@ def test_episode_table_numbers_episodes_and_marks_falls(tmp_path):
     assert list(table.fell) == [1.0, 0.0, 1.0] and table.fell.cumsum().iloc[-1] == 2
 
 
-def test_the_command_writes_the_table_and_a_figure_per_env(tmp_path):
+def test_the_command_writes_the_table_and_a_figure_per_env(tmp_path, capsys):
     for seed in range(2):
         _run(tmp_path / "runs" / "td3" / str(seed), "td3", seed, [0.0, 10.0 * seed])
     out = tmp_path / "out" / "peers"
@@ -109,6 +112,10 @@ def test_the_command_writes_the_table_and_a_figure_per_env(tmp_path):
     assert "| TD3 (zoo) (`" in Path(f"{out}.md").read_text() and "| td3 (`" not in Path(f"{out}.md").read_text()
     with pytest.raises(SystemExit):  # a name for a label the runs do not have
         analysis.main([str(tmp_path / "runs"), "--out", str(out), "--name", "td3 critics=2=short"])
+    capsys.readouterr()
+    with pytest.raises(SystemExit):  # a reference no run has, after the renaming
+        analysis.main([str(tmp_path / "runs"), "--out", str(out), "--name", "td3=TD3", "--reference", "td3"])
+    assert "--reference: no label 'td3' among the runs" in capsys.readouterr().err
     assert Path(f"{out}_BipedalWalker-v3.png").stat().st_size > 0
     assert analysis.main([str(tmp_path / "empty"), "--out", str(out)]) == 2
 
