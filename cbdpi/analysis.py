@@ -345,10 +345,7 @@ def _or_dash(value: float | None) -> str:
 
 
 def _improvement_table(labels: dict[str, list[Run]], reference: str, env_steps: list[int]) -> str:
-    lines = [f"\nP({reference} > label): probability that a run of {reference} scores above a run of the other label"]
-    lines.append("at the step, [95% CI]; 0.5 = no difference.\n")
-    lines.append("| label | " + " | ".join(map(_k, env_steps)) + " |")
-    lines.append("|" + "---|" * (len(env_steps) + 1))
+    rows, scored = [], False
     for label, other in labels.items():
         if label == reference:
             continue
@@ -360,8 +357,15 @@ def _improvement_table(labels: dict[str, list[Run]], reference: str, env_steps: 
                 continue
             p, low, high = probability_of_improvement(x, y)
             cells.append(f"{p:.2f} [{low:.2f}, {high:.2f}]")
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+            scored = True
+        rows.append(f"| {label} | " + " | ".join(cells) + " |")
+    if not scored:
+        return f"\nP({reference} > label): not given, no step has 2 seeds of {reference} and 2 of another label."
+    lines = [f"\nP({reference} > label): probability that a run of {reference} scores above a run of the other label"]
+    lines.append("at the step, [95% CI]; 0.5 = no difference.\n")
+    lines.append("| label | " + " | ".join(map(_k, env_steps)) + " |")
+    lines.append("|" + "---|" * (len(env_steps) + 1))
+    return "\n".join(lines + rows)
 
 
 def _smoothed(values: np.ndarray, window: int = SMOOTH) -> np.ndarray:

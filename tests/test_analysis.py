@@ -61,6 +61,10 @@ def test_tables_give_iqm_cells_published_anchors_wall_time_and_improvement(tmp_p
     both = analysis.format_tables(runs, {None: [25_000, 50_000]}, ["cbdpi", "tqc", "sac"])  # no sac here: no table
     assert "P(cbdpi > label)" in both and "P(tqc > label)" in both and "P(sac > label)" not in both
     assert "| cbdpi | 1.00 [1.00, 1.00] | 1.00 [1.00, 1.00] |" in both
+    one_seed = [run for run in runs if run.label == "tqc" or run.seed == 0]  # 1 seed of cbdpi: nothing to compare
+    assert "P(cbdpi > label): not given, no step has 2 seeds of cbdpi" in analysis.format_tables(
+        one_seed, {None: [25_000]}, ["cbdpi"]
+    )
 
 
 def test_training_and_per_seed_tables_hand_computed(tmp_path):
