@@ -62,7 +62,9 @@ class BatchRenorm(BatchRenorm1d):
             return self.forward(x.unsqueeze(0)).squeeze(0)
         out = super().forward(x)
         if self.training and self.warmup_steps > 0:
-            self.num_batches_tracked.clamp_(max=self.warmup_steps)
+            # out of place, then copied: an in-place clamp_ has no vmap batching rule (TorchRL's
+            # losses vmap the critics), and its fallback warns on every pass
+            self.num_batches_tracked.copy_(self.num_batches_tracked.clamp(max=self.warmup_steps))
         return out
 
 
