@@ -1,0 +1,5 @@
+- resume=/root/cbdpi-runs/BipedalWalker-v3/tqc/2
+- eval.interval=5000
+- checkpoint.interval=10000
+- threads=1
+- collector.total_frames=100000

@@ -1,0 +1,5 @@
+- env=Pendulum-v1
+- algo=td3
+- seed=4
+- threads=1
+- collector.total_frames=20000
