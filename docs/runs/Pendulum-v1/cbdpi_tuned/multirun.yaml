@@ -124,11 +124,11 @@ hydra:
     - checkpoint.interval=5000
     - threads=1
     - resume=auto
-    - seed=1,2,3,4,5
+    - seed=4,5
   job:
     name: train
     chdir: null
-    override_dirname: checkpoint.interval=5000,collector.total_frames=20000,critics=2,env=Pendulum-v1,eval.episodes=10,eval.interval=1000,loss.actor_lambda=0.3093264205143891,loss.alpha=0.7294298980537985,loss.gamma=0.98,loss.rho=12.520653814999466,optim.actor_lr=0.000880365044586191,optim.critic_lr=0.0006842005252111361,replay_buffer.batch_size=128,resume=auto,schedule.critic_gradient_steps=10,seed=1,2,3,4,5,threads=1
+    override_dirname: checkpoint.interval=5000,collector.total_frames=20000,critics=2,env=Pendulum-v1,eval.episodes=10,eval.interval=1000,loss.actor_lambda=0.3093264205143891,loss.alpha=0.7294298980537985,loss.gamma=0.98,loss.rho=12.520653814999466,optim.actor_lr=0.000880365044586191,optim.critic_lr=0.0006842005252111361,replay_buffer.batch_size=128,resume=auto,schedule.critic_gradient_steps=10,seed=4,5,threads=1
     id: ???
     num: ???
     config_name: config
