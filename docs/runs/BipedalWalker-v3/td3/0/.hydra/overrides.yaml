@@ -1,0 +1,7 @@
+- env=BipedalWalker-v3
+- algo=td3
+- seed=0
+- eval.interval=5000
+- checkpoint.interval=10000
+- threads=1
+- collector.total_frames=100000

@@ -1,0 +1,5 @@
+- env=Pendulum-v1
+- algo=crossq
+- seed=3
+- threads=1
+- collector.total_frames=20000

@@ -1,0 +1,5 @@
+- env=Pendulum-v1
+- algo=crossq
+- seed=4
+- threads=1
+- collector.total_frames=20000
