@@ -77,7 +77,6 @@ def run_table(runs: Sequence[Run], commits: dict[str, str] | None = None) -> pd.
     label -> commit, for runs whose logs do not record it)."""
     rows = []
     for run in runs:
-        finished = run.seconds is not None
         rows.append(
             {
                 "env": run.env,
@@ -87,7 +86,6 @@ def run_table(runs: Sequence[Run], commits: dict[str, str] | None = None) -> pd.
                 "seconds": run.seconds,
                 "updates": run.updates,
                 "critic_steps": None if run.updates is None else run.updates * run.critic_steps_per_update,
-                "finished": finished,
                 "commit": run.commit or (commits or {}).get(run.label),
                 "path": str(run.path),
             }
