@@ -146,6 +146,28 @@ def iqm_curve(runs: Sequence[Run], steps: np.ndarray, reps: int = REPS) -> pd.Da
     return pd.DataFrame(rows, columns=["step", "iqm", "low", "high", "seeds"])
 
 
+def common_seed_scores(x_runs: Sequence[Run], y_runs: Sequence[Run], step: float) -> tuple[np.ndarray, np.ndarray]:
+    """``scores_at`` of both groups, kept to the seeds both have a score of at ``step``: a run's
+    seed fixes its evaluation's start states (``cbdpi.evaluation``), which on Pendulum-v1 move a
+    converged policy's return more than the algorithm does, so runs of one seed compare like with
+    like. Every run of each group where a seed is unknown or given twice."""
+
+    def by_seed(runs: Sequence[Run]) -> dict[int, float] | None:
+        scored = [(run.seed, run.value_at(step)) for run in runs]
+        scored = [(s, v) for s, v in scored if v is not None]
+        seeds = [s for s, _ in scored]
+        return None if None in seeds or len(set(seeds)) < len(seeds) else dict(scored)
+
+    x, y = by_seed(x_runs), by_seed(y_runs)
+    if x is None or y is None:
+        return scores_at(x_runs, step), scores_at(y_runs, step)
+    common = sorted(x.keys() & y.keys())
+    return (
+        np.asarray([x[s] for s in common], dtype=float).reshape(-1, 1),
+        np.asarray([y[s] for s in common], dtype=float).reshape(-1, 1),
+    )
+
+
 def probability_of_improvement(x: np.ndarray, y: np.ndarray, reps: int = REPS, seed: int = 0):
     """P(a run of X scores above a run of Y), with its stratified-bootstrap 95% interval."""
     rly, metrics = _rliable()
@@ -349,18 +371,21 @@ def _improvement_table(labels: dict[str, list[Run]], reference: str, env_steps: 
             continue
         cells = []
         for step in env_steps:
-            x, y = scores_at(labels[reference], step), scores_at(other, step)
+            x, y = common_seed_scores(labels[reference], other, step)
             if len(x) < 2 or len(y) < 2:
                 cells.append("–")
                 continue
             p, low, high = probability_of_improvement(x, y)
-            cells.append(f"{p:.2f} [{low:.2f}, {high:.2f}]")
+            cells.append(f"{p:.2f} [{low:.2f}, {high:.2f}] ({min(len(x), len(y))})")
             scored = True
         rows.append(f"| {label} | " + " | ".join(cells) + " |")
     if not scored:
-        return f"\nP({reference} > label): not given, no step has 2 seeds of {reference} and 2 of another label."
+        return f"\nP({reference} > label): not given, no step has 2 seeds of {reference} that another label has too."
     lines = [f"\nP({reference} > label): probability that a run of {reference} scores above a run of the other label"]
-    lines.append("at the step, [95% CI]; 0.5 = no difference.\n")
+    lines.append(
+        "at the step, [95% CI] (seeds compared: those both have, a seed fixing the evaluation's start states);"
+    )
+    lines.append("0.5 = no difference.\n")
     lines.append("| label | " + " | ".join(map(_k, env_steps)) + " |")
     lines.append("|" + "---|" * (len(env_steps) + 1))
     return "\n".join(lines + rows)

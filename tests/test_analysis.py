@@ -57,14 +57,39 @@ def test_tables_give_iqm_cells_published_anchors_wall_time_and_improvement(tmp_p
     assert rows["cbdpi"].startswith("| cbdpi (`a8dd596`) | 3 | -90 [")  # the commit given for runs that lack it
     assert rows["cbdpi"].endswith("| 2.0 | 10.00 |")  # an update of Algorithm 1: 10 steps of each critic
     assert "| tqc (zoo agent): published, not measured here | 1 | – | 240 | – | – |" in text
-    assert "| tqc | 0.00 [0.00, 0.00] | 0.00 [0.00, 0.00] |" in text  # every cbdpi run below every tqc run
+    assert "| tqc | 0.00 [0.00, 0.00] (3) | 0.00 [0.00, 0.00] (3) |" in text  # every cbdpi run below every tqc run
     both = analysis.format_tables(runs, {None: [25_000, 50_000]}, ["cbdpi", "tqc", "sac"])  # no sac here: no table
     assert "P(cbdpi > label)" in both and "P(tqc > label)" in both and "P(sac > label)" not in both
-    assert "| cbdpi | 1.00 [1.00, 1.00] | 1.00 [1.00, 1.00] |" in both
+    assert "| cbdpi | 1.00 [1.00, 1.00] (3) | 1.00 [1.00, 1.00] (3) |" in both
     one_seed = [run for run in runs if run.label == "tqc" or run.seed == 0]  # 1 seed of cbdpi: nothing to compare
     assert "P(cbdpi > label): not given, no step has 2 seeds of cbdpi" in analysis.format_tables(
         one_seed, {None: [25_000]}, ["cbdpi"]
     )
+
+
+def test_improvement_compares_the_seeds_both_labels_have(tmp_path):
+    # cbdpi's seeds 1-3 score 100 below tqc's on the same seeds (the same evaluation start
+    # states); tqc's seed 0 alone scores -1000. On common seeds every cbdpi run is below every tqc
+    # run (P = 0); over every run 3 of the 12 pairs would be above (P = 0.25).
+    for seed, score in zip((1, 2, 3), (-100.0, -50.0, -10.0)):
+        _run(tmp_path / "cbdpi" / str(seed), "cbdpi", seed, [score])
+        _run(tmp_path / "tqc" / str(seed), "tqc", seed, [score + 100.0])
+    _run(tmp_path / "tqc" / "0", "tqc", 0, [-1000.0])
+    runs = load_runs([tmp_path])
+    cbdpi = [run for run in runs if run.label == "cbdpi"]
+    tqc = [run for run in runs if run.label == "tqc"]
+    x, y = analysis.common_seed_scores(cbdpi, tqc, 25_000)
+    assert x.ravel().tolist() == [-100.0, -50.0, -10.0] and y.ravel().tolist() == [0.0, 50.0, 90.0]
+    assert analysis.probability_of_improvement(*analysis.common_seed_scores(cbdpi, tqc, 25_000), reps=100)[0] == 0.0
+    assert analysis.probability_of_improvement(
+        analysis.scores_at(cbdpi, 25_000), analysis.scores_at(tqc, 25_000), reps=100
+    )[0] == pytest.approx(0.25)
+    text = analysis.format_tables(runs, {None: [25_000]}, ["cbdpi"])
+    assert "| tqc | 0.00 [0.00, 0.00] (3) |" in text
+    # a run without a seed: no pairing, every run of each label
+    for run in cbdpi:
+        run.seed = None
+    assert len(analysis.common_seed_scores(cbdpi, tqc, 25_000)[1]) == 4
 
 
 def test_training_and_per_seed_tables_hand_computed(tmp_path):
