@@ -146,11 +146,11 @@ def iqm_curve(runs: Sequence[Run], steps: np.ndarray, reps: int = REPS) -> pd.Da
     return pd.DataFrame(rows, columns=["step", "iqm", "low", "high", "seeds"])
 
 
-def common_seed_scores(x_runs: Sequence[Run], y_runs: Sequence[Run], step: float) -> tuple[np.ndarray, np.ndarray]:
-    """``scores_at`` of both groups, kept to the seeds both have a score of at ``step``: a run's
-    seed fixes its evaluation's start states (``cbdpi.evaluation``), which on Pendulum-v1 move a
-    converged policy's return more than the algorithm does, so runs of one seed compare like with
-    like. Every run of each group where a seed is unknown or given twice."""
+def paired_scores(x_runs: Sequence[Run], y_runs: Sequence[Run], step: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """The scores at ``step`` of the seeds both groups have, row i of each the same seed; None
+    where a run's seed is unknown or a group has a seed twice. A run's seed fixes its evaluation's
+    start states (``cbdpi.evaluation``), which on Pendulum-v1 move a converged policy's return far
+    more than the algorithm does (docs/results.md), so runs of one seed compare like with like."""
 
     def by_seed(runs: Sequence[Run]) -> dict[int, float] | None:
         scored = [(run.seed, run.value_at(step)) for run in runs]
@@ -160,12 +160,25 @@ def common_seed_scores(x_runs: Sequence[Run], y_runs: Sequence[Run], step: float
 
     x, y = by_seed(x_runs), by_seed(y_runs)
     if x is None or y is None:
-        return scores_at(x_runs, step), scores_at(y_runs, step)
+        return None
     common = sorted(x.keys() & y.keys())
     return (
         np.asarray([x[s] for s in common], dtype=float).reshape(-1, 1),
         np.asarray([y[s] for s in common], dtype=float).reshape(-1, 1),
     )
+
+
+def common_seed_scores(x_runs: Sequence[Run], y_runs: Sequence[Run], step: float) -> tuple[np.ndarray, np.ndarray]:
+    """``paired_scores``, or every run of each group (``scores_at``) where the seeds do not pair."""
+    return paired_scores(x_runs, y_runs, step) or (scores_at(x_runs, step), scores_at(y_runs, step))
+
+
+def paired_difference(x: np.ndarray, y: np.ndarray, reps: int = REPS, seed: int = 0) -> tuple[float, float, float]:
+    """Mean of ``x - y`` over paired seeds (rows), with its bootstrap 95% interval over the seeds."""
+    rly, _ = _rliable()
+    np.random.seed(seed)
+    point, interval = rly.get_interval_estimates({"d": x - y}, lambda d: np.array([d.mean()]), reps=reps)
+    return float(point["d"][0]), float(interval["d"][0, 0]), float(interval["d"][1, 0])
 
 
 def probability_of_improvement(x: np.ndarray, y: np.ndarray, reps: int = REPS, seed: int = 0):
@@ -365,30 +378,44 @@ def _or_dash(value: float | None) -> str:
 
 
 def _improvement_table(labels: dict[str, list[Run]], reference: str, env_steps: list[int]) -> str:
-    rows, scored = [], False
+    """P(reference > label) on the seeds both have, and the mean paired difference of their returns."""
+    p_rows, d_rows, scored = [], [], False
     for label, other in labels.items():
         if label == reference:
             continue
-        cells = []
+        p_cells, d_cells = [], []
         for step in env_steps:
-            x, y = common_seed_scores(labels[reference], other, step)
+            pairs = paired_scores(labels[reference], other, step)
+            x, y = pairs or (scores_at(labels[reference], step), scores_at(other, step))
             if len(x) < 2 or len(y) < 2:
-                cells.append("–")
+                p_cells.append("–")
+                d_cells.append("–")
                 continue
             p, low, high = probability_of_improvement(x, y)
-            cells.append(f"{p:.2f} [{low:.2f}, {high:.2f}] ({min(len(x), len(y))})")
+            p_cells.append(f"{p:.2f} [{low:.2f}, {high:.2f}] ({min(len(x), len(y))})")
+            if pairs is None:
+                d_cells.append("–")
+            else:
+                d, low, high = paired_difference(x, y)
+                d_cells.append(f"{d:+.0f} [{low:+.0f}, {high:+.0f}] ({len(x)})")
             scored = True
-        rows.append(f"| {label} | " + " | ".join(cells) + " |")
+        p_rows.append(f"| {label} | " + " | ".join(p_cells) + " |")
+        d_rows.append(f"| {label} | " + " | ".join(d_cells) + " |")
     if not scored:
         return f"\nP({reference} > label): not given, no step has 2 seeds of {reference} that another label has too."
-    lines = [f"\nP({reference} > label): probability that a run of {reference} scores above a run of the other label"]
-    lines.append(
-        "at the step, [95% CI] (seeds compared: those both have, a seed fixing the evaluation's start states);"
-    )
-    lines.append("0.5 = no difference.\n")
-    lines.append("| label | " + " | ".join(map(_k, env_steps)) + " |")
-    lines.append("|" + "---|" * (len(env_steps) + 1))
-    return "\n".join(lines + rows)
+    header = ["| label | " + " | ".join(map(_k, env_steps)) + " |", "|" + "---|" * (len(env_steps) + 1)]
+    lines = [
+        f"\nP({reference} > label): probability that a run of {reference} scores above a run of the other label",
+        "at the step [95% CI] (seeds compared), on the seeds both have (a seed fixes the evaluation's start",
+        "states); 0.5 = no difference.\n",
+        *header,
+        *p_rows,
+        f"\n{reference} − label, seed by seed: the mean difference of the evaluation return on the same seeds",
+        "[bootstrap 95% CI over the seeds] (seeds); 0 = no difference.\n",
+        *header,
+        *d_rows,
+    ]
+    return "\n".join(lines)
 
 
 def _smoothed(values: np.ndarray, window: int = SMOOTH) -> np.ndarray:

@@ -61,6 +61,7 @@ def test_tables_give_iqm_cells_published_anchors_wall_time_and_improvement(tmp_p
     both = analysis.format_tables(runs, {None: [25_000, 50_000]}, ["cbdpi", "tqc", "sac"])  # no sac here: no table
     assert "P(cbdpi > label)" in both and "P(tqc > label)" in both and "P(sac > label)" not in both
     assert "| cbdpi | 1.00 [1.00, 1.00] (3) | 1.00 [1.00, 1.00] (3) |" in both
+    assert "| tqc | -200 [-200, -200] (3) | -250 [-250, -250] (3) |" in text  # cbdpi - tqc, seed by seed
     one_seed = [run for run in runs if run.label == "tqc" or run.seed == 0]  # 1 seed of cbdpi: nothing to compare
     assert "P(cbdpi > label): not given, no step has 2 seeds of cbdpi" in analysis.format_tables(
         one_seed, {None: [25_000]}, ["cbdpi"]
@@ -86,10 +87,20 @@ def test_improvement_compares_the_seeds_both_labels_have(tmp_path):
     )[0] == pytest.approx(0.25)
     text = analysis.format_tables(runs, {None: [25_000]}, ["cbdpi"])
     assert "| tqc | 0.00 [0.00, 0.00] (3) |" in text
+    assert "| tqc | -100 [-100, -100] (3) |" in text  # seed by seed: 100 below on each
     # a run without a seed: no pairing, every run of each label
     for run in cbdpi:
         run.seed = None
     assert len(analysis.common_seed_scores(cbdpi, tqc, 25_000)[1]) == 4
+    assert analysis.paired_scores(cbdpi, tqc, 25_000) is None
+    text = analysis.format_tables(cbdpi + tqc, {None: [25_000]}, ["cbdpi"])
+    assert "| tqc | 0.25 [" in text and "| tqc | – |" in text  # every run's P; no seed-by-seed difference
+
+
+def test_paired_difference_is_the_mean_over_seeds():
+    x, y = np.array([[0.0], [10.0], [-30.0]]), np.array([[0.0], [0.0], [0.0]])
+    d, low, high = analysis.paired_difference(x, y, reps=500)
+    assert d == pytest.approx(-20.0 / 3) and -30.0 <= low < d < high <= 10.0
 
 
 def test_training_and_per_seed_tables_hand_computed(tmp_path):
