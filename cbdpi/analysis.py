@@ -14,7 +14,9 @@ env:
 
 - IQM [95% CI] of the evaluation return at each ``--steps``, wall time per 100k env steps,
   gradient steps per env step, the commits the runs ran, published numbers where known (labelled
-  so), and the probability that each ``--reference`` label improves on each other label;
+  so), and for each ``--reference`` label, against each other label on the seeds both have
+  (a seed fixes the evaluation's start states): the probability that it improves on it, and
+  the mean difference of their returns seed by seed;
 - the training episodes: IQM of the smoothed training return at the same steps, the first step
   it crosses each ``--train-crossing``, the first evaluation at ``--threshold``, the falls;
 - one row per run.

@@ -74,7 +74,7 @@ eval:
   interval: 5000
   episodes: 10
 checkpoint:
-  interval: 10000
+  interval: 2500
 sac: null
 tqc: null
 td3:

@@ -74,7 +74,7 @@ eval:
   interval: 1000
   episodes: 10
 checkpoint:
-  interval: 0
+  interval: 2500
 sac: null
 tqc: null
 td3: null

@@ -111,11 +111,12 @@ hydra:
     - algo=crossq
     - seed=4
     - threads=1
+    - checkpoint.interval=2500
     - collector.total_frames=20000
   job:
     name: train
     chdir: null
-    override_dirname: algo=crossq,collector.total_frames=20000,env=Pendulum-v1,seed=4,threads=1
+    override_dirname: algo=crossq,checkpoint.interval=2500,collector.total_frames=20000,env=Pendulum-v1,seed=4,threads=1
     id: ???
     num: ???
     config_name: config

@@ -2,4 +2,5 @@
 - algo=crossq
 - seed=4
 - threads=1
+- checkpoint.interval=2500
 - collector.total_frames=20000

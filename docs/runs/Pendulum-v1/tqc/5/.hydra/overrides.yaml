@@ -1,0 +1,6 @@
+- env=Pendulum-v1
+- algo=tqc
+- seed=5
+- threads=1
+- checkpoint.interval=2500
+- collector.total_frames=20000
