@@ -9,7 +9,7 @@ Each argument is a run directory or a folder holding them (``cbdpi.run_logs``: f
 or in-flight runs, or the CSV logs under ``docs/runs/``). Runs group by env and label (``algo``
 plus the overrides that change the experiment). Writes, per env, ``<out>_<env>.png`` (IQM
 evaluation return against env steps with its 95% band; training return per episode and per env
-step; training episodes ended by a fall, cumulated) and one markdown file ``<out>.md`` with, per
+step; training episodes ended by a fall, cumulated, where any did) and one markdown file ``<out>.md`` with, per
 env:
 
 - IQM [95% CI] of the evaluation return at each ``--steps``, wall time per 100k env steps,
@@ -432,13 +432,15 @@ def plot_env(env: str, labels: dict[str, list[Run]], episodes: pd.DataFrame, pat
 
 
 def env_figure(env: str, labels: dict[str, list[Run]], episodes: pd.DataFrame, reps: int = 500, window: int = SMOOTH):
-    """The four panels of one env (module docstring), as a matplotlib ``Figure``."""
+    """The panels of one env (module docstring), as a matplotlib ``Figure``: the falls' panel only
+    where a training episode ended early (never on Pendulum-v1)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(22, 4.8))
+    falls = _with_falls(labels)
+    fig = Figure(figsize=(22 if falls else 16.5, 4.8))
     FigureCanvasAgg(fig)
-    axes = fig.subplots(1, 4)
+    axes = fig.subplots(1, 4 if falls else 3)
     colors = [f"C{i}" for i in range(10)]
     for index, (label, group_runs) in enumerate(labels.items()):
         color = colors[index % len(colors)]
@@ -455,7 +457,7 @@ def env_figure(env: str, labels: dict[str, list[Run]], episodes: pd.DataFrame, r
             axes[1].plot(seed_episodes.episode, smoothed, color=color, lw=0.9, alpha=0.8)
             axes[2].plot(seed_episodes.step, smoothed, color=color, lw=0.9, alpha=0.8)
             fell = seed_episodes.fell.fillna(0).cumsum()
-            if seed_episodes.fell.notna().any():
+            if falls and seed_episodes.fell.notna().any():
                 axes[3].plot(seed_episodes.step, fell, color=color, lw=0.9, alpha=0.8)
     for label, values in PUBLISHED.get(env, {}).items():
         shown = {s: v for s, v in values.items() if s <= max(r.steps[-1] for g in labels.values() for r in g)}
@@ -466,7 +468,8 @@ def env_figure(env: str, labels: dict[str, list[Run]], episodes: pd.DataFrame, r
     axes[0].set(title=f"{env}: evaluation return, IQM and 95% CI", xlabel="env steps", ylabel="return")
     axes[1].set(title=f"training return per episode (mean of {window})", xlabel="training episode", ylabel="return")
     axes[2].set(title="the same, against env steps", xlabel="env steps", ylabel="return")
-    axes[3].set(title="training episodes ended by a fall, cumulated", xlabel="env steps", ylabel="episodes")
+    if falls:
+        axes[3].set(title="training episodes ended by a fall, cumulated", xlabel="env steps", ylabel="episodes")
     axes[0].legend(fontsize=8)
     for ax in axes:
         ax.grid(alpha=0.3)

@@ -174,3 +174,11 @@ def test_the_figure_plots_the_iqm_the_episodes_and_the_cumulated_falls(tmp_path)
     assert iqm.get_xdata().tolist() == [25_000, 50_000] and iqm.get_ydata().tolist() == pytest.approx([10.0, 110.0])
     assert per_episode_ax.get_xlabel() == "training episode" and len(per_episode_ax.get_lines()) == 3  # a line per seed
     assert falls_ax.get_lines()[0].get_ydata().tolist() == [1.0, 1.0, 2.0]  # falls at episodes 1 and 3
+    # an env whose episodes never end early (Pendulum's): no falls panel
+    _run(tmp_path / "pendulum" / "0", "tqc", 0, [-150.0], [(200, -1200.0, 0.0), (400, -900.0, 0.0)], "Pendulum-v1")
+    runs = load_runs([tmp_path])
+    pendulum = analysis.env_figure("Pendulum-v1", analysis.group(runs)["Pendulum-v1"], analysis.episode_table(runs), 50)
+    assert [ax.get_title() for ax in pendulum.axes][1:] == [
+        "training return per episode (mean of 10)",
+        "the same, against env steps",
+    ]
