@@ -263,8 +263,9 @@ def load_run(run_dir: str | Path) -> Run | None:
     cfg = OmegaConf.load(config_path)
     summary_path = run_dir / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+    stopped_at = 0
     if summary.get("interrupted"):  # stopped, maybe resumed since: its CSV logs are the newer record
-        summary = {}
+        stopped_at, summary = summary.get("frames") or 0, {}
     pairs = sorted(_eval_returns(run_dir, summary, cfg))
     if not pairs:
         _warn(f"{run_dir}: no evaluation returns, skipped")
@@ -290,7 +291,8 @@ def load_run(run_dir: str | Path) -> Run | None:
         critic_steps_per_update=int(OmegaConf.select(cfg, "schedule.critic_gradient_steps", default=None) or 1)
         if str(algo) == "cbdpi"
         else 1,
-        frames=summary.get("frames", max([steps[-1], *(step for step, _ in train_episodes[-1:])])),
+        # a stopped run reached at least the frames it stopped at, past its last logged episode
+        frames=summary.get("frames", max([steps[-1], stopped_at, *(step for step, _ in train_episodes[-1:])])),
     )
 
 

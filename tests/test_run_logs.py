@@ -209,7 +209,7 @@ def test_a_stopped_run_has_no_wall_time_and_its_commit_from_the_newest_start(tmp
     (finished / "summary.json").write_text(json.dumps(summary))
     stopped = tmp_path / "stopped"
     _make_run(stopped, "sac", 1, ["algo=sac"], [-500.0], 60.0)
-    summary = json.loads((stopped / "summary.json").read_text()) | {"interrupted": True, "updates": 20}
+    summary = json.loads((stopped / "summary.json").read_text()) | {"interrupted": True, "updates": 20, "frames": 2500}
     (stopped / "summary.json").write_text(json.dumps(summary))
     (stopped / "cbdpi_Pendulum-v1" / "scalars" / "eval").mkdir(parents=True)  # the CSV logs stand in
     (stopped / "cbdpi_Pendulum-v1" / "scalars" / "eval" / "return.csv").write_text("1000,-500.0\n")
@@ -218,3 +218,4 @@ def test_a_stopped_run_has_no_wall_time_and_its_commit_from_the_newest_start(tmp
     run_b = run_logs.load_run(stopped)
     assert (run_a.seconds, run_a.updates, run_a.commit) == (120.0, 40, "a8dd596")
     assert (run_b.seconds, run_b.updates, run_b.commit) == (None, None, "2bbee35+dirty")
+    assert run_b.frames == 2500  # where it stopped, past its last evaluation (1000)
