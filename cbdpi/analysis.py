@@ -149,10 +149,11 @@ def iqm_curve(runs: Sequence[Run], steps: np.ndarray, reps: int = REPS) -> pd.Da
 
 
 def paired_scores(x_runs: Sequence[Run], y_runs: Sequence[Run], step: float) -> tuple[np.ndarray, np.ndarray] | None:
-    """The scores at ``step`` of the seeds both groups have, row i of each the same seed; None
-    where a run's seed is unknown or a group has a seed twice. A run's seed fixes its evaluation's
-    start states (``cbdpi.evaluation``), which on Pendulum-v1 move a converged policy's return far
-    more than the algorithm does (docs/results.md), so runs of one seed compare like with like."""
+    """The scores at ``step`` of the seeds both groups have, row i of each the same seed (two
+    empty arrays where they share none); None where a run's seed is unknown or a group has a seed
+    twice, so that seeds cannot pair. A run's seed fixes its evaluation's start states
+    (``cbdpi.evaluation``), which on Pendulum-v1 move a converged policy's return far more than
+    the algorithm does (docs/implementation.md), so runs of one seed compare like with like."""
 
     def by_seed(runs: Sequence[Run]) -> dict[int, float] | None:
         scored = [(run.seed, run.value_at(step)) for run in runs]
@@ -170,13 +171,9 @@ def paired_scores(x_runs: Sequence[Run], y_runs: Sequence[Run], step: float) -> 
     )
 
 
-def common_seed_scores(x_runs: Sequence[Run], y_runs: Sequence[Run], step: float) -> tuple[np.ndarray, np.ndarray]:
-    """``paired_scores``, or every run of each group (``scores_at``) where the seeds do not pair."""
-    return paired_scores(x_runs, y_runs, step) or (scores_at(x_runs, step), scores_at(y_runs, step))
-
-
 def paired_difference(x: np.ndarray, y: np.ndarray, reps: int = REPS, seed: int = 0) -> tuple[float, float, float]:
-    """Mean of ``x - y`` over paired seeds (rows), with its bootstrap 95% interval over the seeds."""
+    """Mean of ``x - y`` over paired seeds (rows), with its percentile-bootstrap 95% interval over
+    the seeds (rliable's bootstrap; with few seeds it covers less than 95%)."""
     rly, _ = _rliable()
     np.random.seed(seed)
     point, interval = rly.get_interval_estimates({"d": x - y}, lambda d: np.array([d.mean()]), reps=reps)
@@ -379,8 +376,14 @@ def _or_dash(value: float | None) -> str:
     return "–" if value is None or pd.isna(value) else f"{value:.0f}"
 
 
+# fewer paired seeds than this: the paired difference's mean alone (a bootstrap over 2 seeds
+# spans their two differences, not a 95% interval)
+MIN_PAIRED_SEEDS_FOR_INTERVAL = 3
+
+
 def _improvement_table(labels: dict[str, list[Run]], reference: str, env_steps: list[int]) -> str:
-    """P(reference > label) on the seeds both have, and the mean paired difference of their returns."""
+    """P(reference > label) on the seeds both have, and the mean paired difference of their
+    returns; where seeds cannot pair (``paired_scores`` None), P over every run, marked unpaired."""
     p_rows, d_rows, scored = [], [], False
     for label, other in labels.items():
         if label == reference:
@@ -393,14 +396,17 @@ def _improvement_table(labels: dict[str, list[Run]], reference: str, env_steps: 
                 p_cells.append("–")
                 d_cells.append("–")
                 continue
+            scored = True
             p, low, high = probability_of_improvement(x, y)
-            p_cells.append(f"{p:.2f} [{low:.2f}, {high:.2f}] ({min(len(x), len(y))})")
+            compared = f"({len(x)})" if pairs else f"({len(x)} vs {len(y)} runs, unpaired)"
+            p_cells.append(f"{p:.2f} [{low:.2f}, {high:.2f}] {compared}")
             if pairs is None:
                 d_cells.append("–")
+            elif len(x) < MIN_PAIRED_SEEDS_FOR_INTERVAL:
+                d_cells.append(f"{np.mean(x - y):+.0f} ({len(x)})")
             else:
                 d, low, high = paired_difference(x, y)
                 d_cells.append(f"{d:+.0f} [{low:+.0f}, {high:+.0f}] ({len(x)})")
-            scored = True
         p_rows.append(f"| {label} | " + " | ".join(p_cells) + " |")
         d_rows.append(f"| {label} | " + " | ".join(d_cells) + " |")
     if not scored:
@@ -408,12 +414,13 @@ def _improvement_table(labels: dict[str, list[Run]], reference: str, env_steps: 
     header = ["| label | " + " | ".join(map(_k, env_steps)) + " |", "|" + "---|" * (len(env_steps) + 1)]
     lines = [
         f"\nP({reference} > label): probability that a run of {reference} scores above a run of the other label",
-        "at the step [95% CI] (seeds compared), on the seeds both have (a seed fixes the evaluation's start",
-        "states); 0.5 = no difference.\n",
+        "at the step [95% CI] (seeds), on the seeds both have (a seed fixes the evaluation's start states; it",
+        "still compares runs of different seeds, the difference below does not); 0.5 = no difference.\n",
         *header,
         *p_rows,
         f"\n{reference} − label, seed by seed: the mean difference of the evaluation return on the same seeds",
-        "[bootstrap 95% CI over the seeds] (seeds); 0 = no difference.\n",
+        f"[percentile-bootstrap 95% CI over the seeds, from {MIN_PAIRED_SEEDS_FOR_INTERVAL} seeds; with 5 or fewer",
+        "it covers less] (seeds); 0 = no difference.\n",
         *header,
         *d_rows,
     ]

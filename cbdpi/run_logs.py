@@ -63,8 +63,9 @@ class Run:
     commit: str | None = None
     # (env step, return) of every training episode, from the CSV log (empty: not logged as CSV)
     train_episodes: tuple[tuple[float, float], ...] = ()
-    # the env steps the run has reached: summary.json's, or, for a run still in flight, its last
-    # logged step (None: unknown, no limit)
+    # the env steps the run has reached: summary.json's, or, for a run stopped or still in
+    # flight, its last logged step or the frames it last stopped at, whichever is further (None:
+    # unknown, no limit)
     frames: float | None = None
     # (env step, 1.0 or 0.0) of every training episode: ended by the env rather than by its time
     # limit (empty: neither logged nor derivable, see ``_terminations``)

@@ -1,6 +1,7 @@
 """cbdpi.analysis: rliable's statistics on hand-checkable scores, and the tables and figure data
 made from run directories."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -72,29 +73,34 @@ def test_improvement_compares_the_seeds_both_labels_have(tmp_path):
     # cbdpi's seeds 1-3 score 100 below tqc's on the same seeds (the same evaluation start
     # states); tqc's seed 0 alone scores -1000. On common seeds every cbdpi run is below every tqc
     # run (P = 0); over every run 3 of the 12 pairs would be above (P = 0.25).
-    for seed, score in zip((1, 2, 3), (-100.0, -50.0, -10.0)):
+    for seed, score in zip((1, 2, 3), (-10.0, -100.0, -50.0)):  # not in the order of the seeds
         _run(tmp_path / "cbdpi" / str(seed), "cbdpi", seed, [score])
         _run(tmp_path / "tqc" / str(seed), "tqc", seed, [score + 100.0])
     _run(tmp_path / "tqc" / "0", "tqc", 0, [-1000.0])
     runs = load_runs([tmp_path])
     cbdpi = [run for run in runs if run.label == "cbdpi"]
     tqc = [run for run in runs if run.label == "tqc"]
-    x, y = analysis.common_seed_scores(cbdpi, tqc, 25_000)
-    assert x.ravel().tolist() == [-100.0, -50.0, -10.0] and y.ravel().tolist() == [0.0, 50.0, 90.0]
-    assert analysis.probability_of_improvement(*analysis.common_seed_scores(cbdpi, tqc, 25_000), reps=100)[0] == 0.0
+    x, y = analysis.paired_scores(list(reversed(cbdpi)), tqc, 25_000)  # rows by seed, whatever the order
+    assert x.ravel().tolist() == [-10.0, -100.0, -50.0] and y.ravel().tolist() == [90.0, 0.0, 50.0]
+    assert analysis.probability_of_improvement(x, y, reps=100)[0] == 0.0
     assert analysis.probability_of_improvement(
         analysis.scores_at(cbdpi, 25_000), analysis.scores_at(tqc, 25_000), reps=100
     )[0] == pytest.approx(0.25)
     text = analysis.format_tables(runs, {None: [25_000]}, ["cbdpi"])
     assert "| tqc | 0.00 [0.00, 0.00] (3) |" in text
     assert "| tqc | -100 [-100, -100] (3) |" in text  # seed by seed: 100 below on each
-    # a run without a seed: no pairing, every run of each label
+    # 2 common seeds: the mean difference without an interval
+    two = analysis.format_tables([r for r in runs if r.seed != 3], {None: [25_000]}, ["cbdpi"])
+    assert "| tqc | -100 (2) |" in two
+    # a seed given twice, or a run without a seed: no pairing, P over every run, marked so
+    assert analysis.paired_scores(cbdpi, [*tqc, dataclasses.replace(tqc[0])], 25_000) is None
     for run in cbdpi:
         run.seed = None
-    assert len(analysis.common_seed_scores(cbdpi, tqc, 25_000)[1]) == 4
     assert analysis.paired_scores(cbdpi, tqc, 25_000) is None
     text = analysis.format_tables(cbdpi + tqc, {None: [25_000]}, ["cbdpi"])
-    assert "| tqc | 0.25 [" in text and "| tqc | – |" in text  # every run's P; no seed-by-seed difference
+    row = next(line for line in text.splitlines() if line.startswith("| tqc | 0.25 ["))
+    assert row.endswith("] (3 vs 4 runs, unpaired) |")
+    assert "| tqc | – |" in text  # no seed-by-seed difference
 
 
 def test_paired_difference_is_the_mean_over_seeds():
