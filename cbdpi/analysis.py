@@ -127,14 +127,20 @@ def scores_at(runs: Sequence[Run], step: float) -> np.ndarray:
     return np.asarray(values, dtype=float).reshape(-1, 1)
 
 
+def _bootstrap(scores, statistic, reps: int, seed: int) -> tuple[float, float, float]:
+    """``statistic`` of ``scores`` (runs x tasks, or a tuple of such for a two-sample statistic)
+    and its stratified-bootstrap 95% interval, rliable's."""
+    rly, _ = _rliable()
+    np.random.seed(seed)  # rliable draws from numpy's global generator: the same table every time
+    point, interval = rly.get_interval_estimates({"s": scores}, statistic, reps=reps)
+    low, high = np.ravel(interval["s"])
+    return float(np.ravel(point["s"])[0]), float(low), float(high)
+
+
 def iqm_interval(scores: np.ndarray, reps: int = REPS, seed: int = 0) -> tuple[float, float, float]:
     """IQM of ``scores`` (runs x tasks) and its stratified-bootstrap 95% interval."""
-    rly, metrics = _rliable()
-    np.random.seed(seed)  # rliable draws from numpy's global generator: the same table every time
-    point, interval = rly.get_interval_estimates(
-        {"x": scores}, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps
-    )
-    return float(point["x"][0]), float(interval["x"][0, 0]), float(interval["x"][1, 0])
+    metrics = _rliable()[1]
+    return _bootstrap(scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps, seed)
 
 
 def iqm_curve(runs: Sequence[Run], steps: np.ndarray, reps: int = REPS) -> pd.DataFrame:
@@ -174,19 +180,12 @@ def paired_scores(x_runs: Sequence[Run], y_runs: Sequence[Run], step: float) -> 
 def paired_difference(x: np.ndarray, y: np.ndarray, reps: int = REPS, seed: int = 0) -> tuple[float, float, float]:
     """Mean of ``x - y`` over paired seeds (rows), with its percentile-bootstrap 95% interval over
     the seeds (rliable's bootstrap; with few seeds it covers less than 95%)."""
-    rly, _ = _rliable()
-    np.random.seed(seed)
-    point, interval = rly.get_interval_estimates({"d": x - y}, lambda d: np.array([d.mean()]), reps=reps)
-    return float(point["d"][0]), float(interval["d"][0, 0]), float(interval["d"][1, 0])
+    return _bootstrap(x - y, lambda d: np.array([d.mean()]), reps, seed)
 
 
 def probability_of_improvement(x: np.ndarray, y: np.ndarray, reps: int = REPS, seed: int = 0):
     """P(a run of X scores above a run of Y), with its stratified-bootstrap 95% interval."""
-    rly, metrics = _rliable()
-    np.random.seed(seed)
-    point, interval = rly.get_interval_estimates({"p": (x, y)}, metrics.probability_of_improvement, reps=reps)
-    low, high = np.ravel(interval["p"])
-    return float(point["p"]), float(low), float(high)
+    return _bootstrap((x, y), _rliable()[1].probability_of_improvement, reps, seed)
 
 
 def group(runs: Sequence[Run]) -> dict[str, dict[str, list[Run]]]:
@@ -463,8 +462,8 @@ def env_figure(env: str, labels: dict[str, list[Run]], episodes: pd.DataFrame, r
             smoothed = _smoothed(seed_episodes["return"].to_numpy(), window)
             axes[1].plot(seed_episodes.episode, smoothed, color=color, lw=0.9, alpha=0.8)
             axes[2].plot(seed_episodes.step, smoothed, color=color, lw=0.9, alpha=0.8)
-            fell = seed_episodes.fell.fillna(0).cumsum()
             if falls and seed_episodes.fell.notna().any():
+                fell = seed_episodes.fell.fillna(0).cumsum()
                 axes[3].plot(seed_episodes.step, fell, color=color, lw=0.9, alpha=0.8)
     for label, values in PUBLISHED.get(env, {}).items():
         shown = {s: v for s, v in values.items() if s <= max(r.steps[-1] for g in labels.values() for r in g)}
