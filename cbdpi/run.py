@@ -7,6 +7,7 @@ updater's (``cbdpi/algo/updater.py``)."""
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import shutil
@@ -73,6 +74,10 @@ class Run:
         if saved is not None:
             restore_collector_env(self.collector, self.env, saved["env"])
             rewind_csv_logs(os.path.join(run_dir, cfg.logger.exp_name), saved["frames"])
+            # the stop's summary says how far the stopped process got; from here the logs, rewound
+            # to the checkpoint, are the record, and this process's end writes the next summary
+            with contextlib.suppress(FileNotFoundError):
+                os.remove(os.path.join(run_dir, "summary.json"))
         logger = make_logger(cfg, run_dir, self.counters.wandb_id)
         if cfg.logger.backend == "wandb":
             self.counters.wandb_id = logger.experiment.id

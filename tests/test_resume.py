@@ -178,6 +178,22 @@ def test_resume_with_a_memory_mapped_buffer(tmp_path):
     assert summary["updates"] == state["updater"]["num_updates"] + 100
 
 
+def test_resuming_drops_a_stop_summary_that_went_past_the_checkpoint(tmp_path):
+    # a stop's summary.json says how far the stopped process got; a run resumed from an earlier
+    # checkpoint is short of that until it catches up, and the logs read back must say so
+    from cbdpi.run import Run
+    from cbdpi.run_logs import load_run
+
+    overrides = [*SMALL, "collector.total_frames=150", "checkpoint.interval=0", "eval.interval=50"]
+    train(compose_config(overrides), str(tmp_path))
+    stop = {"interrupted": True, "frames": 230, "eval_returns": [[50, -1.0]]}
+    (tmp_path / "summary.json").write_text(json.dumps(stop))
+    assert load_run(tmp_path).frames == 230  # the stop, as written
+    Run(compose_config([*overrides, "collector.total_frames=250"]), str(tmp_path), resume=True)
+    assert not (tmp_path / "summary.json").exists()
+    assert load_run(tmp_path).frames == 150  # the checkpoint's frames: the last evaluation's step
+
+
 def test_episode_replay_keeps_every_action_past_its_first_buffer():
     # 2500 steps: the 1024-action buffer grows twice; a reset empties it
     replay = EpisodeReplay()
