@@ -42,6 +42,7 @@ from cbdpi.run_logs import (
     Run,
     load_runs,
     parse_crossings,
+    parse_names,
     parse_steps,
     parse_thresholds,
 )
@@ -523,8 +524,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--name",
         action="append",
         default=[],
-        metavar="LABEL=NAME",
-        help="show a label under another name, e.g. a long list of overrides as 'cbdpi (tuned)' (repeatable)",
+        metavar="[ENV:]LABEL=NAME",
+        help="show a label under another name, e.g. a long list of overrides as 'cbdpi (tuned)', in every env "
+        "or, after 'ENV:', in that env only (repeatable)",
     )
     args = parser.parse_args(argv)
     try:
@@ -540,14 +542,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     except NoRunsError as err:
         print(f"cbdpi.analysis: error: {err}", file=sys.stderr)
         return 2
-    names = dict(item.rsplit("=", 1) for item in args.name if "=" in item)  # labels hold "=" themselves
-    unknown = sorted(set(names) - {run.label for run in runs})
+    names = parse_names(args.name, {run.env for run in runs})
+    unknown = sorted(
+        f"{env}:{label}" if env else label
+        for env, label in set(names) - {(env, run.label) for run in runs for env in (None, run.env)}
+    )
     if unknown or len(names) < len(args.name):
         parser.error(
-            f"--name: no label {', '.join(map(repr, unknown)) or 'given'}; expected LABEL=NAME of a label the runs have"
+            f"--name: no label {', '.join(map(repr, unknown)) or 'given'}; "
+            "expected [ENV:]LABEL=NAME of a label the runs have"
         )
     for run in runs:
-        run.label = names.get(run.label, run.label)
+        run.label = names.get((run.env, run.label), names.get((None, run.label), run.label))
     references = args.reference or ["cbdpi"]
     missing = sorted(set(args.reference) - {run.label for run in runs})
     if missing:

@@ -370,6 +370,22 @@ def parse_crossings(values: Iterable[str]) -> dict[str, list[float]]:
     return crossings
 
 
+def parse_names(values: Iterable[str], envs: Iterable[str]) -> dict[tuple[str | None, str], str]:
+    """``["LABEL=NAME", "ENV:LABEL=NAME"]`` -> ``{(None, LABEL): NAME, (ENV, LABEL): NAME}``.
+
+    Labels hold "=" themselves (overrides), so the name is what follows the last one; a label is
+    scoped to an env only where it starts with one of ``envs`` and a colon.
+    """
+    names = {}
+    for value in values:
+        label, sep, name = value.rpartition("=")
+        if not sep or not label:
+            continue  # counted as missing by the caller
+        env = next((env for env in envs if label.startswith(f"{env}:")), None)
+        names[(env, label[len(env) + 1 :] if env else label)] = name
+    return names
+
+
 def parse_steps(value: str) -> tuple[str | None, list[int]]:
     """``5000,10000`` (every env) or ``ENV=5000,10000`` -> ``(env or None, steps)``."""
     env, sep, numbers = value.rpartition("=")

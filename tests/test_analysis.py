@@ -166,6 +166,24 @@ def test_the_command_writes_the_table_and_a_figure_per_env(tmp_path, capsys):
     assert analysis.main([str(tmp_path / "empty"), "--out", str(out)]) == 2
 
 
+def test_a_name_after_an_env_renames_the_label_in_that_env_only(tmp_path, capsys):
+    for env in ("BipedalWalker-v3", "Pendulum-v1"):
+        _run(tmp_path / "runs" / env / "td3" / "0", "td3", 0, [0.0, 10.0], env=env)
+    out = tmp_path / "out" / "peers"
+    assert analysis.main([str(tmp_path / "runs"), "--out", str(out), "--name", "Pendulum-v1:td3=TD3 (zoo)"]) == 0
+    bipedal, pendulum = Path(f"{out}.md").read_text().split("## Pendulum-v1")
+    assert "| td3 (`" in bipedal and "TD3 (zoo)" not in bipedal
+    assert "| TD3 (zoo) (`" in pendulum and "| td3 (`" not in pendulum
+    # an env-scoped name wins over one for every env
+    argv = [str(tmp_path / "runs"), "--out", str(out), "--name", "td3=TD3", "--name", "Pendulum-v1:td3=TD3 (zoo)"]
+    assert analysis.main(argv) == 0
+    bipedal, pendulum = Path(f"{out}.md").read_text().split("## Pendulum-v1")
+    assert "| TD3 (`" in bipedal and "| TD3 (zoo) (`" in pendulum
+    with pytest.raises(SystemExit):  # the label is not in that env
+        analysis.main([str(tmp_path / "runs"), "--out", str(out), "--name", "Pendulum-v1:tqc=TQC"])
+    assert "--name: no label 'Pendulum-v1:tqc'" in capsys.readouterr().err
+
+
 def test_the_figure_plots_the_iqm_the_episodes_and_the_cumulated_falls(tmp_path):
     episodes = [(100, -120.0, 1.0), (1700, -30.0, 0.0), (1800, -110.0, 1.0)]
     for seed in range(3):
