@@ -1,0 +1,10 @@
+- env=BipedalWalker-v3
+- algo=cbdpi
+- seed=3
+- critics=4
+- replay_buffer.batch_size=256
+- eval.interval=5000
+- checkpoint.interval=5000
+- threads=1
+- checkpoint.interval=2500
+- collector.total_frames=100000

@@ -1,0 +1,6 @@
+- resume=/root/cbdpi-runs/BipedalWalker-v3/cbdpi_critics_4_replay_buffer.batch_size_256/3
+- eval.interval=5000
+- checkpoint.interval=5000
+- threads=1
+- checkpoint.interval=2500
+- collector.total_frames=100000
