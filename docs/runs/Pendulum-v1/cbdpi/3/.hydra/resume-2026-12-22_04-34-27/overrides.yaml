@@ -1,0 +1,4 @@
+- resume=/root/cbdpi-runs/Pendulum-v1/cbdpi/3
+- threads=1
+- checkpoint.interval=5000
+- collector.total_frames=20000
