@@ -1,0 +1,6 @@
+- env=Pendulum-v1
+- algo=cbdpi
+- seed=5
+- threads=1
+- checkpoint.interval=5000
+- collector.total_frames=20000
