@@ -1,0 +1,6 @@
+- resume=/root/cbdpi-runs/BipedalWalker-v3/td3/4
+- eval.interval=5000
+- checkpoint.interval=10000
+- threads=1
+- checkpoint.interval=2500
+- collector.total_frames=100000
