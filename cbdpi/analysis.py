@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections import defaultdict
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -104,7 +105,10 @@ def episode_table(runs: Sequence[Run]) -> pd.DataFrame:
         if not run.train_episodes:
             continue
         steps, returns = map(np.asarray, zip(*run.train_episodes))
-        ended = dict(run.train_terminated)
+        # how each episode ended, by end step; one batch can end several episodes at one step
+        ended = defaultdict(list)
+        for step, fell in run.train_terminated:
+            ended[step].append(fell)
         frames.append(
             pd.DataFrame(
                 {
@@ -114,7 +118,7 @@ def episode_table(runs: Sequence[Run]) -> pd.DataFrame:
                     "episode": np.arange(1, len(steps) + 1),
                     "step": steps,
                     "return": returns,
-                    "fell": [ended.get(step, np.nan) for step in steps],
+                    "fell": [ended[step].pop(0) if ended[step] else np.nan for step in steps],
                 }
             )
         )

@@ -138,6 +138,8 @@ class Run:
             # ended by the env (a fall, a goal) or by the time limit: returns alone cannot tell
             metrics["train/episode_terminated"] = data["next", "terminated"].squeeze(-1)[done].float().mean().item()
             metrics["train/episode_length"] = data["next", "step_count"].squeeze(-1)[done].float().mean().item()
+            # a batch of several frames can end several episodes: the three means above are theirs
+            metrics["train/episodes_ended"] = int(done.sum())
         if self.learning:
             for hook in self.hooks:
                 hook.before_updates(self)

@@ -19,6 +19,7 @@ import re
 import sys
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -68,7 +69,7 @@ class Run:
     # unknown, no limit)
     frames: float | None = None
     # (env step, 1.0 or 0.0) of every training episode: ended by the env rather than by its time
-    # limit (empty: neither logged nor derivable, see ``_terminations``)
+    # limit (empty: neither logged nor derivable, see ``_training_episodes``)
     train_terminated: tuple[tuple[float, float], ...] = ()
     # a digest of what the run measures: its config without the keys IGNORED_OVERRIDES names
     setting: str = ""
@@ -216,14 +217,43 @@ def _time_limit(cfg) -> int | None:
     return min(limits) if limits else None
 
 
-def _terminations(run_dir: Path, cfg, train_episodes) -> tuple[tuple[float, float], ...]:
-    """Per training episode, whether the env ended it: train.py's ``train/episode_terminated``, or,
-    for runs that did not log it, derived from the episodes' end steps: with one env and one frame
-    per collected batch, consecutive end steps differ by an episode's length, and an episode
-    shorter than the time limit was ended by the env."""
-    logged = _csv_log(run_dir, cfg, "train/episode_terminated")
-    if logged:
-        return tuple(sorted(logged))
+def _training_episodes(run_dir: Path, cfg) -> tuple[tuple[tuple[float, float], ...], tuple[tuple[float, float], ...]]:
+    """``(episodes, terminated)``: per training episode, ``(end step, return)`` and ``(end step,
+    1.0 if the env ended it else 0.0)``. train.py logs the means over the episodes one collector
+    batch ended, and their number (``train/episodes_ended``); such a row stands here for that many
+    episodes, each with the batch's mean return, as many of them ended by the env as its share
+    says. Logs without the number: the least number that makes the share and the mean length
+    whole (0.5 or a mean length of 819.5: two episodes); a batch whose episodes all ended the same
+    way, with a whole mean length, counts as one there."""
+    returns = sorted(_csv_log(run_dir, cfg, "train/episode_return"))
+    logged = dict(_csv_log(run_dir, cfg, "train/episode_terminated"))
+    if not logged:
+        return tuple(returns), _derived_terminations(cfg, returns)
+    counts = dict(_csv_log(run_dir, cfg, "train/episodes_ended"))
+    lengths = dict(_csv_log(run_dir, cfg, "train/episode_length"))
+    most = max(1, int(OmegaConf.select(cfg, "collector.frames_per_batch", default=None) or 1))
+    episodes, terminated = [], []
+    for step, value in returns:
+        share = logged.get(step)
+        if share is None:  # a return without its share: one episode, how it ended unknown
+            episodes.append((step, value))
+            continue
+        if step in counts:
+            count = int(counts[step])
+        else:
+            means = (share, lengths.get(step, 1.0))
+            count = math.lcm(*(Fraction(mean).limit_denominator(most).denominator for mean in means))
+        ended = round(share * count)
+        episodes += [(step, value)] * count
+        terminated += [(step, 1.0)] * ended + [(step, 0.0)] * (count - ended)
+    return tuple(episodes), tuple(terminated)
+
+
+def _derived_terminations(cfg, train_episodes) -> tuple[tuple[float, float], ...]:
+    """For runs that did not log ``train/episode_terminated``, whether the env ended each episode,
+    derived from the episodes' end steps: with one env and one frame per collected batch,
+    consecutive end steps differ by an episode's length, and an episode shorter than the time
+    limit was ended by the env (empty: not derivable)."""
     one_by_one = all(
         OmegaConf.select(cfg, key, default=None) == 1
         for key in ("env.num_envs", "collector.frames_per_batch", "collector.num_collectors")
@@ -275,7 +305,7 @@ def load_run(run_dir: str | Path) -> Run | None:
     overrides = (yaml.safe_load(overrides_path.read_text()) or []) if overrides_path.is_file() else []
     algo = OmegaConf.select(cfg, "algo", default=None) or "cbdpi"  # runs from before the algo switch
     steps, returns = zip(*pairs)
-    train_episodes = tuple(sorted(_csv_log(run_dir, cfg, "train/episode_return")))
+    train_episodes, train_terminated = _training_episodes(run_dir, cfg)
     return Run(
         path=run_dir,
         env=str(OmegaConf.select(cfg, "env.name", default="unknown")),
@@ -287,7 +317,7 @@ def load_run(run_dir: str | Path) -> Run | None:
         updates=summary.get("updates"),
         commit=_commit(run_dir, summary),
         train_episodes=train_episodes,
-        train_terminated=_terminations(run_dir, cfg, train_episodes),
+        train_terminated=train_terminated,
         setting=_setting(cfg),
         critic_steps_per_update=int(OmegaConf.select(cfg, "schedule.critic_gradient_steps", default=None) or 1)
         if str(algo) == "cbdpi"

@@ -154,3 +154,13 @@ def test_training_episodes_log_their_length_and_whether_the_env_ended_them(tmp_p
     data["next", "step_count"][:] = 7
     metrics = run.step(data)
     assert metrics["train/episode_terminated"] == 1.0 and metrics["train/episode_length"] == 7.0
+    assert metrics["train/episodes_ended"] == 1
+    # one batch that ended three episodes (lengths 7, 15, 11), the env two of them: their means
+    batch = torch.cat([data] * 4).clone()
+    batch["next", "done"][:] = torch.tensor([True, True, False, True]).unsqueeze(-1)
+    batch["next", "terminated"][:] = torch.tensor([True, False, False, True]).unsqueeze(-1)
+    batch["next", "step_count"][:] = torch.tensor([7, 15, 3, 11]).unsqueeze(-1)
+    batch["next", "episode_reward"][:] = torch.tensor([-10.0, -40.0, -99.0, -70.0]).unsqueeze(-1)
+    metrics = run.step(batch)
+    assert metrics["train/episodes_ended"] == 3 and metrics["train/episode_length"] == 11.0
+    assert metrics["train/episode_terminated"] == pytest.approx(2 / 3) and metrics["train/episode_return"] == -40.0

@@ -9,7 +9,7 @@ import pytest
 import yaml
 from omegaconf import OmegaConf
 
-from cbdpi import run_logs
+from cbdpi import analysis, run_logs
 
 STEPS = [1000, 2000, 3000, 4000, 5000]
 OFFSETS = {"base": (-100.0, 0.0, 100.0), "ablation": (-200.0, 0.0, 300.0)}
@@ -157,6 +157,35 @@ def test_smoothed_training_return_and_its_crossings_hand_computed(tmp_path):
     [running] = [r for r in run_logs.load_runs([in_flight]) if r.seed == 2]
     assert running.frames == 700 and running.smoothed_train_at(700, window=2) == -80
     assert running.smoothed_train_at(701, window=2) is None  # not held past where the run is
+
+
+def test_a_batch_that_ended_several_episodes_counts_each_of_them(tmp_path):
+    # train.py logs means over the episodes one collector batch ended, and their number
+    env = "BipedalWalker-v3"
+    counted = tmp_path / env / "tqc" / "0"
+    _make_run(counted, "tqc", 0, ["algo=tqc"], [-100.0, -90.0], 10, env=env)
+    _write_train_episodes(counted, env, [(64, -100.0), (128, -60.0), (192, -30.0)])
+    # the batch to 128 ended three episodes, two of them by the env (share 2/3, as float32 logs it)
+    (counted / f"cbdpi_{env}" / "scalars" / "train" / "episode_terminated.csv").write_text(
+        "64,1.0\n128,0.6666666865348816\n192,0.0\n"
+    )
+    (counted / f"cbdpi_{env}" / "scalars" / "train" / "episodes_ended.csv").write_text("64,1\n128,3\n192,1\n")
+    # a log without the number: a share of 0.5, or a mean length of 38.5, can only be two episodes
+    legacy = tmp_path / env / "tqc" / "1"
+    _make_run(legacy, "tqc", 1, ["algo=tqc"], [-100.0, -90.0], 10, env=env)
+    config = yaml.safe_load((legacy / "config.yaml").read_text())
+    (legacy / "config.yaml").write_text(yaml.safe_dump({**config, "collector": {"frames_per_batch": 64}}))
+    _write_train_episodes(legacy, env, [(64, -100.0), (128, -60.0), (192, -120.0)])
+    (legacy / f"cbdpi_{env}" / "scalars" / "train" / "episode_terminated.csv").write_text("64,1.0\n128,0.5\n192,1.0\n")
+    (legacy / f"cbdpi_{env}" / "scalars" / "train" / "episode_length.csv").write_text("64,40.0\n128,819.5\n192,38.5\n")
+    runs = {run.seed: run for run in run_logs.load_runs([tmp_path])}
+    assert runs[0].train_episodes == ((64, -100.0), (128, -60.0), (128, -60.0), (128, -60.0), (192, -30.0))
+    assert [fell for _, fell in runs[0].train_terminated] == [1.0, 1.0, 1.0, 0.0, 0.0]
+    assert [fell for _, fell in runs[1].train_terminated] == [1.0, 1.0, 0.0, 1.0, 1.0]
+    assert len(runs[1].train_episodes) == 5
+    # the episode table numbers them one by one, each with how it ended
+    table = analysis.episode_table([runs[0]])
+    assert table["episode"].tolist() == [1, 2, 3, 4, 5] and table["fell"].tolist() == [1.0, 1.0, 1.0, 0.0, 0.0]
 
 
 def test_share_of_episodes_the_env_ended_logged_or_derived_from_episode_lengths(tmp_path):
