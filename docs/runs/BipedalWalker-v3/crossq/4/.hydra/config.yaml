@@ -1,0 +1,99 @@
+algo: crossq
+critics: 16
+seed: 4
+compile: false
+threads: 1
+device: auto
+precision: fp32
+resume: null
+env:
+  name: BipedalWalker-v3
+  constructor: torchrl.envs.GymEnv
+  kwargs: {}
+  max_episode_steps: null
+  num_envs: 1
+  parallel: false
+  observation_keys: null
+  new_world_per_episode: auto
+collector:
+  total_frames: 100000
+  frames_per_batch: 50
+  init_random_frames: 10000
+  num_collectors: 1
+replay_buffer:
+  capacity: 300000
+  batch_size: 256
+  memmap: false
+schedule:
+  updates_per_batch: 50
+  training_iterations: 1
+  critic_gradient_steps: 10
+  actor_gradient_steps: 10
+  vae_gradient_steps: 10
+  actor_update: sequential
+optim:
+  critic_lr: 0.0001
+  actor_lr: 0.0001
+  vae_lr: 0.0001
+network:
+  critic_hidden:
+  - 256
+  actor_hidden:
+  - 256
+  vae_hidden:
+  - 256
+  vae_latent: 8
+  dueling: true
+loss:
+  alpha: 0.1
+  gamma: 0.99
+  actor_lambda: 0.1
+  rho: 4.0
+  num_greedy_samples: 200
+  num_vae_samples: 50
+  greedy_q: min
+  stabilize: true
+  clip_actor_targets: true
+actor:
+  kind: discriminator
+  num_candidates: 4096
+  on_reject: proportional
+vae:
+  kl_reduction: mean
+  clip_actions: true
+  latent_clip: null
+logger:
+  backend: csv
+  exp_name: ${algo}_${env.name}
+  log_interval: 1000
+  wandb:
+    mode: offline
+    project: cbdpi
+    group: null
+eval:
+  interval: 5000
+  episodes: 10
+checkpoint:
+  interval: 2500
+sac: null
+tqc: null
+td3: null
+crossq:
+  actor_hidden:
+  - 256
+  - 256
+  critic_hidden:
+  - 512
+  - 512
+  lr: 0.001
+  adam_betas:
+  - 0.5
+  - 0.999
+  gamma: 0.98
+  init_alpha: 1.0
+  target_entropy: auto
+  num_qvalue_nets: 2
+  policy_delay: 3
+  scale_lb: 0.1
+  renorm_momentum: 0.01
+  renorm_warmup: 100000

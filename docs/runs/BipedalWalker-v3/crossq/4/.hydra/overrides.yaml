@@ -1,0 +1,8 @@
+- env=BipedalWalker-v3
+- algo=crossq
+- seed=4
+- eval.interval=5000
+- checkpoint.interval=10000
+- threads=1
+- checkpoint.interval=2500
+- collector.total_frames=100000
