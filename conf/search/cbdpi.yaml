@@ -1,40 +1,55 @@
 # @package _global_
-# A hyper-parameter study of CBDPI with Hydra's Optuna sweeper (TPE), over the settings the paper
-# leaves open or names as untuned, at a cost that fits a 2-core machine: the structural settings
-# (critics, batch size, gradient steps) up to the env file's 4 x 256 x 10, whose trials take ~10
-# minutes of one core (8 critics x 512 x 10 took ~30); trials run two at a time, each pair as long
-# as its slower trial:
-#   python train.py -m hydra/sweeper=optuna +search=cbdpi env=Pendulum-v1 hydra/launcher=joblib hydra.launcher.n_jobs=2
-# The objective is the mean of a run's evaluation returns (summary.json's "objective": the area
-# under its evaluation curve, which rewards learning early as well as well). The study lives in
-# <sweep dir>/optuna.db; the same command after a stop continues it (hydra_plugins/cbdpi_study), each trial
-# in a directory named after its settings, continued by resume=auto.
+# A hyper-parameter study of CBDPI (Hydra's Optuna sweeper, TPE, through hydra_plugins/cbdpi_study):
+# every trial runs the same 3 seeds, and its objectives are their mean area under the evaluation
+# curve (summary.json's "objective": it rewards learning early as well as well) and the GFLOPs
+# one env step of training costs (cbdpi.cost), so the study holds a Pareto front of return against
+# compute. hydra.sweeper.direction=maximize makes it a single-objective study.
+#   python train.py -m +search=cbdpi env=Pendulum-v1 hydra/launcher=joblib hydra.launcher.n_jobs=2
+# The search space: the settings the paper leaves open or does not tune (docs/algorithm.md's
+# choices) and the cost knobs (critics, batch, gradient steps, greedy, VAE and acting samples).
+# A budget per env: conf/search/cbdpi_<env>.yaml. The study lives in <sweep dir>/optuna.db; the same
+# command after a stop continues it, each seed of a trial in <sweep dir>/trial_<digest>/seed_<n>,
+# continued by resume=auto.
 defaults:
-  - override /hydra/sweeper: optuna
+  - override /hydra/sweeper: cbdpi_study
 resume: auto
 threads: 1
-collector: {total_frames: 5000}   # Pendulum: 4-10 min a trial on one core (docs/results.md)
-eval: {interval: 1000, episodes: 5}
+collector: {total_frames: 5000}
+eval: {interval: 500, episodes: 10}
 checkpoint: {interval: 2000}
 hydra:
+  job:
+    config:
+      override_dirname:
+        exclude_keys: [seed]   # a trial's seeds share its directory
   sweep:
     dir: multirun/search_cbdpi_${env.name}
-    subdir: trial_${digest:${hydra.job.override_dirname}}
+    subdir: trial_${digest:${hydra.job.override_dirname}}/seed_${seed}
   sweeper:
-    _target_: hydra_plugins.cbdpi_study.ContinuingOptunaSweeper
     sampler: {seed: 0}
-    direction: maximize
+    direction: [maximize, minimize]   # mean evaluation AUC, GFLOPs per env step
+    seeds: [0, 1, 2]
     study_name: cbdpi_${env.name}
     storage: sqlite:///${hydra.sweep.dir}/optuna.db
-    n_trials: 16          # complete trials the study holds when it ends (not per launch)
-    n_jobs: 2             # trials asked at once (run in parallel with hydra/launcher=joblib)
+    n_trials: 20          # complete trials the study holds when it ends (not per launch)
+    n_jobs: 2             # trials asked at once: 2 x 3 seeds run through the launcher
+    max_failure_rate: 1.0 # a trial that diverges is recorded as failed; the study goes on
     params:
+      # the paper's scalars (4.2) and the ones it leaves open (docs/algorithm.md, choices 1, 5, 9, 10, 13)
       loss.rho: tag(log, interval(1, 100))
       loss.alpha: interval(0.05, 1.0)
       loss.actor_lambda: interval(0.02, 0.5)
-      critics: choice(2, 4)
-      replay_buffer.batch_size: choice(128, 256)
-      optim.critic_lr: tag(log, interval(3e-5, 1e-3))
-      optim.actor_lr: tag(log, interval(3e-5, 1e-3))
       loss.gamma: choice(0.95, 0.98, 0.99)
-      schedule.critic_gradient_steps: choice(5, 10)
+      loss.greedy_q: choice(min, q_a)
+      optim.critic_lr: tag(log, interval(3e-5, 3e-3))
+      optim.actor_lr: tag(log, interval(3e-5, 3e-3))
+      optim.vae_lr: tag(log, interval(3e-5, 3e-3))
+      collector.init_random_frames: choice(500, 1000, 2000)
+      # the cost knobs
+      critics: choice(1, 2, 4, 8)
+      replay_buffer.batch_size: choice(64, 128, 256)
+      schedule.critic_gradient_steps: choice(2, 5, 10)
+      schedule.actor_gradient_steps: choice(2, 5, 10)
+      loss.num_greedy_samples: choice(25, 50, 100, 200)
+      loss.num_vae_samples: choice(5, 10, 25, 50)
+      actor.num_candidates: choice(256, 1024, 4096)
