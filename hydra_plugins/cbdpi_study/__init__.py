@@ -28,7 +28,7 @@ import logging
 import os
 import statistics
 from dataclasses import dataclass, field
-from typing import Any, List
+from typing import Any
 
 from hydra.core.config_store import ConfigStore
 from hydra.core.utils import JobReturn, JobStatus
@@ -45,14 +45,12 @@ except ImportError:  # pragma: no cover - exercised by an install without the ex
     OptunaSweeper = None
 
 
-def trial_return(returns: List[JobReturn], overrides, seeds: List[int], objectives: int) -> JobReturn:
+def trial_return(returns: list[JobReturn], overrides, seeds: list[int], objectives: int) -> JobReturn:
     """One trial's result from its seeds' job results: the mean of their objectives, and with two
     objectives its GFLOPs per env step; failed (with the first seed's error) if any seed failed
     or evaluated nothing."""
     first = returns[0]
-    trial = JobReturn(
-        overrides=list(overrides), cfg=first.cfg, hydra_cfg=first.hydra_cfg, task_name=first.task_name
-    )
+    trial = JobReturn(overrides=list(overrides), cfg=first.cfg, hydra_cfg=first.hydra_cfg, task_name=first.task_name)
     # the trial's directory holds its seeds' (hydra.sweep.subdir: trial_<digest>/seed_<n>)
     trial.working_dir = os.path.dirname(str(first.hydra_cfg.hydra.runtime.output_dir))
     failed = [r for r in returns if r.status != JobStatus.COMPLETED]
@@ -84,10 +82,10 @@ class SeedsLauncher:
     """A launcher that runs each trial's overrides once per seed through ``launcher`` and answers
     one result per trial (``trial_return``)."""
 
-    def __init__(self, launcher, seeds: List[int], objectives: int):
+    def __init__(self, launcher, seeds: list[int], objectives: int):
         self.launcher, self.seeds, self.objectives = launcher, list(seeds), objectives
 
-    def launch(self, job_overrides, initial_job_idx: int) -> List[JobReturn]:
+    def launch(self, job_overrides, initial_job_idx: int) -> list[JobReturn]:
         k = len(self.seeds)
         jobs = [(*overrides, f"seed={seed}") for overrides in job_overrides for seed in self.seeds]
         returns = self.launcher.launch(jobs, initial_job_idx=initial_job_idx * k)
@@ -102,7 +100,7 @@ if OptunaSweeper is not None:
     @dataclass
     class StudySweeperConf(OptunaSweeperConf):
         _target_: str = "hydra_plugins.cbdpi_study.ContinuingOptunaSweeper"
-        seeds: List[int] = field(default_factory=lambda: [0])  # every trial runs each of them
+        seeds: list[int] = field(default_factory=lambda: [0])  # every trial runs each of them
 
     ConfigStore.instance().store(group="hydra/sweeper", name="cbdpi_study", node=StudySweeperConf, provider="cbdpi")
 
