@@ -1,23 +1,39 @@
-"""What a stored Optuna study found: its best trial as ``train.py`` overrides, each setting's
-importance (Optuna's mean-decrease-in-impurity evaluator), and every trial, read from the study's SQLite file.
+"""What a stored Optuna study found, read from its sweep directory (``optuna.db`` and each trial's
+``trial.json``): its best trial as ``train.py`` overrides, its Pareto front of return against
+compute, each setting's importance (Optuna's mean-decrease-in-impurity evaluator) and every
+trial with its seeds' values; and a study written out and rebuilt, so a replaced machine loses
+only the trials in flight.
 
-    python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1             # one JSON line
-    python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --overrides # the best trial's overrides
+    python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1              # one JSON line
+    python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --overrides  # the best trial's overrides
+    python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --export docs/runs/studies/cbdpi_Pendulum-v1
+    python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --restore docs/runs/studies/cbdpi_Pendulum-v1
 
-The second form is what a fresh-seed check of the best trial runs with (docs/running.md):
+``--export`` writes ``study.json`` (the report, with each setting's search distribution); the
+runs' own small files go with ``benchmarks/export_runs.py``. ``--restore`` makes a new
+``optuna.db`` in the sweep directory holding the export's complete trials: the study's command
+then runs only the trials it still lacks. The best trial's overrides are what a fresh-seed check
+runs with:
 
-    python train.py -m $(python -m cbdpi.study <sweep dir> --overrides) env=Pendulum-v1 seed=1,2,3,4,5 ...
+    python train.py -m $(python -m cbdpi.study <sweep dir> --overrides) env=Pendulum-v1 seed=5,6,7 ...
 """
 
 from __future__ import annotations
 
 import argparse
+import glob
 import json
 import os
 import sys
 from collections.abc import Sequence
 
 STORAGE_FILE = "optuna.db"  # conf/search/: the study lives in its sweep directory
+TRIAL_FILE = "trial.json"  # hydra_plugins/cbdpi_study: a trial's seeds' values and its cost
+EXPORT_FILE = "study.json"
+
+
+def _storage(sweep_dir: str) -> str:
+    return f"sqlite:///{os.path.abspath(os.path.join(sweep_dir, STORAGE_FILE))}"
 
 
 def load_study(sweep_dir: str, study_name: str | None = None):
@@ -26,49 +42,125 @@ def load_study(sweep_dir: str, study_name: str | None = None):
 
     from cbdpi.errors import ConfigError
 
-    path = os.path.join(sweep_dir, STORAGE_FILE)
-    if not os.path.isfile(path):
+    if not os.path.isfile(os.path.join(sweep_dir, STORAGE_FILE)):
         raise ConfigError(f"{sweep_dir!r}: no {STORAGE_FILE} there: not a study's sweep directory")
-    storage = f"sqlite:///{os.path.abspath(path)}"
-    names = [s.study_name for s in optuna.get_all_study_summaries(storage)]
+    names = [s.study_name for s in optuna.get_all_study_summaries(_storage(sweep_dir))]
     if study_name is None and len(names) != 1:
         raise ConfigError(f"{sweep_dir!r}: holds the studies {names}: name one with --study-name")
-    return optuna.load_study(study_name=study_name or names[0], storage=storage)
+    return optuna.load_study(study_name=study_name or names[0], storage=_storage(sweep_dir))
 
 
-def _override(key: str, value) -> str:
-    return f"{key}={value!r}" if isinstance(value, str) else f"{key}={value}"
+def _overrides(params: dict) -> list[str]:
+    """``train.py`` overrides setting ``params``, in the order of their names."""
+    return [f"{k}={v!r}" if isinstance(v, str) else f"{k}={v}" for k, v in sorted(params.items())]
 
 
-def study_report(study) -> dict:
-    """The best trial (number, objective, overrides), the importances (where two or more trials
-    are complete) and every complete trial's objective and settings."""
+def trial_records(sweep_dir: str) -> list[dict]:
+    """Every ``trial.json`` under the sweep directory, each with its overrides as a dict."""
+    records = []
+    for path in sorted(glob.glob(os.path.join(sweep_dir, "*", TRIAL_FILE))):
+        with open(path) as f:
+            record = json.load(f)
+        record["settings"] = dict(o.split("=", 1) for o in record["overrides"])
+        records.append(record)
+    return records
+
+
+def _seeds(trial, records: list[dict]) -> dict | None:
+    """The seeds' values of the trial whose settings are ``trial.params`` (None if not recorded)."""
+    for record in records:
+        if all(record["settings"].get(k) == str(v) for k, v in trial.params.items()):
+            return record["seeds"]
+    return None
+
+
+def study_report(study, sweep_dir: str | None = None) -> dict:
+    """The best trial by return, the Pareto front (with a compute objective), the importances
+    (where two or more trials are complete) and every complete trial's objectives, settings and,
+    where its ``trial.json`` is there, seeds' values."""
     import optuna
     from optuna.trial import TrialState
 
+    directions = [d.name.lower() for d in study.directions]
     complete = [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE]
+    report = {"study": study.study_name, "directions": directions, "complete": len(complete)}
     if not complete:
-        return {"study": study.study_name, "complete": 0}
-    best = (
-        max(complete, key=lambda t: t.value)
-        if study.direction.name == "MAXIMIZE"
-        else min(complete, key=lambda t: t.value)
-    )
+        return report
+    records = trial_records(sweep_dir) if sweep_dir else []
+    sign = 1 if directions[0] == "maximize" else -1
     # mean decrease in impurity of a random forest on the trials: Optuna's evaluator that runs with
     # current scikit-learn (optuna 2.10's fANOVA does not); seeded, so a report is reproducible
     evaluator = optuna.importance.MeanDecreaseImpurityImportanceEvaluator(seed=0)
-    importances = optuna.importance.get_param_importances(study, evaluator=evaluator) if len(complete) >= 2 else {}
-    return {
-        "study": study.study_name,
-        "complete": len(complete),
-        "best": {
-            "number": best.number,
-            "value": best.value,
-            "overrides": [_override(k, v) for k, v in best.params.items()],
-        },
-        "importances": {name: round(value, 3) for name, value in importances.items()},
-        "trials": [{"number": t.number, "value": t.value, **t.params} for t in complete],
-    }
+    names = ["return", "gflops"][: len(directions)]
+
+    def entry(t) -> dict:
+        item = {"number": t.number, names[0]: t.values[0], **({"gflops": t.values[1]} if len(names) == 2 else {})}
+        item["seeds"] = _seeds(t, records)
+        return item
+
+    best = max(complete, key=lambda t: sign * t.values[0])
+    report["best"] = {**entry(best), "overrides": _overrides(best.params)}
+    if len(directions) == 2:
+        front = sorted(study.best_trials, key=lambda t: t.values[1])
+        report["pareto"] = [{**entry(t), "overrides": _overrides(t.params)} for t in front]
+    report["importances"] = {}
+    if len(complete) >= 2:
+        for i, name in enumerate(names):
+            values = optuna.importance.get_param_importances(
+                study, evaluator=evaluator, target=lambda t, i=i: t.values[i]
+            )
+            report["importances"][name] = {k: round(v, 3) for k, v in values.items()}
+    report["trials"] = [{**entry(t), **t.params} for t in complete]
+    return report
+
+
+def export_study(study, sweep_dir: str, out_dir: str) -> str:
+    """``<out_dir>/study.json``: the report and each setting's search distribution; its path."""
+    from optuna.distributions import distribution_to_json
+    from optuna.trial import TrialState
+
+    report = study_report(study, sweep_dir)
+    distributions = {}
+    for t in study.get_trials(deepcopy=False):
+        if t.state == TrialState.COMPLETE:
+            distributions.update({k: distribution_to_json(d) for k, d in t.distributions.items()})
+    os.makedirs(out_dir, exist_ok=True)
+    path = os.path.join(out_dir, EXPORT_FILE)
+    with open(path, "w") as f:
+        json.dump({**report, "distributions": distributions}, f, indent=1)
+    return path
+
+
+def restore_study(export_dir: str, sweep_dir: str) -> int:
+    """A new ``<sweep_dir>/optuna.db`` holding the complete trials of ``<export_dir>/study.json``
+    (their numbers, settings and objectives); the number of trials restored."""
+    import optuna
+    from optuna.distributions import json_to_distribution
+
+    from cbdpi.errors import ConfigError
+
+    path = os.path.join(export_dir, EXPORT_FILE)
+    if not os.path.isfile(path):
+        raise ConfigError(f"{export_dir!r}: no {EXPORT_FILE} there: not a study's export (--export)")
+    if os.path.isfile(os.path.join(sweep_dir, STORAGE_FILE)):
+        raise ConfigError(f"{sweep_dir!r}: already holds {STORAGE_FILE}: restore into a directory without a study")
+    with open(path) as f:
+        saved = json.load(f)
+    distributions = {k: json_to_distribution(v) for k, v in saved["distributions"].items()}
+    os.makedirs(sweep_dir, exist_ok=True)
+    study = optuna.create_study(study_name=saved["study"], storage=_storage(sweep_dir), directions=saved["directions"])
+    names = ["return", "gflops"][: len(saved["directions"])]
+    for trial in sorted(saved.get("trials", []), key=lambda t: t["number"]):
+        params = {k: trial[k] for k in distributions if k in trial}
+        study.add_trial(
+            optuna.trial.create_trial(
+                params=params,
+                distributions={k: distributions[k] for k in params},
+                values=[trial[n] for n in names],
+                user_attrs={"restored_from": trial["number"], "seeds": trial.get("seeds")},
+            )
+        )
+    return len(saved.get("trials", []))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -77,10 +169,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m cbdpi.study", description=__doc__.splitlines()[0])
     parser.add_argument("sweep_dir", help="the study's sweep directory (hydra.sweep.dir)")
     parser.add_argument("--study-name", default=None)
-    parser.add_argument("--overrides", action="store_true", help="print only the best trial's overrides")
+    what = parser.add_mutually_exclusive_group()
+    what.add_argument("--overrides", action="store_true", help="print only the best trial's overrides")
+    what.add_argument("--export", metavar="DIR", help="write DIR/study.json")
+    what.add_argument("--restore", metavar="DIR", help="rebuild the sweep directory's study from DIR/study.json")
     args = parser.parse_args(argv)
     try:
-        report = study_report(load_study(args.sweep_dir, args.study_name))
+        if args.restore:
+            count = restore_study(args.restore, args.sweep_dir)
+            print(f"cbdpi: {count} complete trials restored into {args.sweep_dir}", file=sys.stderr)
+            return 0
+        study = load_study(args.sweep_dir, args.study_name)
+        if args.export:
+            print(f"cbdpi: wrote {export_study(study, args.sweep_dir, args.export)}", file=sys.stderr)
+            return 0
+        report = study_report(study, args.sweep_dir)
     except ConfigError as err:
         print(f"cbdpi: error: {err}", file=sys.stderr)
         return 2

@@ -155,7 +155,17 @@ SEARCH = [
     "threads=1",
     "collector.total_frames=160",
     "hydra.sweeper.n_jobs=1",
+    "hydra.sweeper.seeds=[0,1]",
 ]
+
+
+def study_records(sweep: Path) -> list[dict]:
+    from cbdpi.study import trial_records
+
+    records = trial_records(str(sweep))
+    for path, record in zip(sorted(sweep.glob("trial_*/trial.json")), records, strict=True):
+        record["dirs"] = [d.relative_to(sweep) for d in sorted(path.parent.glob("seed_*"))]
+    return records
 
 
 def _trials(db: Path) -> list:
@@ -175,7 +185,7 @@ def test_a_stopped_study_continues_without_losing_or_repeating_a_trial(tmp_path)
         stderr=subprocess.PIPE,
     )
     deadline = time.monotonic() + 300
-    while not any(latest_checkpoint(str(d)) for d in sweep.glob("trial_*")):  # the first trial is midway
+    while not any(latest_checkpoint(str(d)) for d in sweep.glob("trial_*/seed_*")):  # the first trial is midway
         assert process.poll() is None, process.stderr.read().decode()[-3000:]
         assert time.monotonic() < deadline
         time.sleep(0.02)
@@ -189,9 +199,14 @@ def test_a_stopped_study_continues_without_losing_or_repeating_a_trial(tmp_path)
     complete = [t for t in trials if t.state.name == "COMPLETE"]
     assert len(complete) == 2 and complete[0].params == stopped.params  # the stopped one, run to its end
     assert len({tuple(sorted(t.params.items())) for t in complete}) == 2
-    assert len(list(sweep.glob("trial_*"))) == 2
-    resumed = [d for d in sweep.glob("trial_*") if " - resuming " in (d / "train.log").read_text()]
+    assert len(list(sweep.glob("trial_*"))) == 2 and len(list(sweep.glob("trial_*/seed_*"))) == 4
+    resumed = [d for d in sweep.glob("trial_*/seed_*") if " - resuming " in (d / "train.log").read_text()]
     assert len(resumed) == 1  # continued from its checkpoint, not trained again
+    # each complete trial: the mean of its two seeds' objectives, and its counted cost
+    for trial in complete:
+        (record,) = [r for r in study_records(sweep) if r["settings"]["loss.rho"] == str(trial.params["loss.rho"])]
+        seeds = [json.loads((sweep / r / "summary.json").read_text())["objective"] for r in record["dirs"]]
+        assert trial.values == [pytest.approx(sum(seeds) / 2), pytest.approx(record["env_step_gflops"])]
 
     result = run_train([*SEARCH, "hydra.sweeper.n_trials=3", f"hydra.sweep.dir={sweep}"], tmp_path, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]

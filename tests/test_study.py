@@ -32,7 +32,8 @@ def test_the_best_trial_as_overrides_and_the_settings_importances(sweep_dir, cap
         f"critics={best.params['critics']}",
         f"loss.alpha={best.params['loss.alpha']}",
     ]
-    assert report["importances"]["loss.alpha"] > report["importances"]["critics"]  # the one that matters
+    importances = report["importances"]["return"]
+    assert importances["loss.alpha"] > importances["critics"]  # the one that matters
     assert study.main([str(path), "--overrides"]) == 0
     assert capsys.readouterr().out.split() == report["best"]["overrides"]
 
@@ -43,3 +44,100 @@ def test_a_directory_without_a_study_is_a_one_line_error(tmp_path, capsys):
         capsys.readouterr().err
         == f"cbdpi: error: {str(tmp_path)!r}: no optuna.db there: not a study's sweep directory\n"
     )
+
+
+@pytest.fixture
+def two_objective_sweep(tmp_path):
+    """A study of return against compute with a known answer: the return grows with loss.alpha
+    only, the cost with critics only; each trial's trial.json holds two seeds' values."""
+    storage = f"sqlite:///{tmp_path / 'optuna.db'}"
+    stored = optuna.create_study(study_name="cbdpi_Pendulum-v1", storage=storage, directions=["maximize", "minimize"],
+                                 sampler=optuna.samplers.RandomSampler(seed=0))  # fmt: skip
+
+    def objective(t):
+        alpha, critics = t.suggest_float("loss.alpha", 0.05, 1.0), t.suggest_categorical("critics", [1, 2, 4, 8])
+        folder = tmp_path / f"trial_{t.number}"
+        folder.mkdir()
+        seeds = {"0": 100 * alpha - 1, "1": 100 * alpha + 1}  # mean: 100 alpha
+        overrides = [f"loss.alpha={alpha}", f"critics={critics}", "env=Pendulum-v1"]
+        (folder / "trial.json").write_text(json.dumps({"overrides": overrides, "seeds": seeds}))
+        return 100 * alpha, 0.5 * critics
+
+    stored.optimize(objective, n_trials=16)
+    return tmp_path, stored
+
+
+def test_a_two_objective_study_reports_its_pareto_front_importances_and_seeds(two_objective_sweep, capsys):
+    path, stored = two_objective_sweep
+    assert study.main([str(path)]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["directions"] == ["maximize", "minimize"] and report["complete"] == 16
+    trials = stored.trials
+    # the front by hand: no other trial has at least the return at most the cost, one of them strictly
+    front = [
+        t.number
+        for t in trials
+        if not any(o.values[0] >= t.values[0] and o.values[1] <= t.values[1] and o.values != t.values for o in trials)
+    ]
+    assert sorted(p["number"] for p in report["pareto"]) == sorted(front)
+    assert [p["gflops"] for p in report["pareto"]] == sorted(p["gflops"] for p in report["pareto"])
+    best = max(trials, key=lambda t: t.values[0])
+    assert report["best"]["number"] == best.number and report["best"]["return"] == best.values[0]
+    alpha = best.params["loss.alpha"]
+    assert report["best"]["seeds"] == {"0": 100 * alpha - 1, "1": 100 * alpha + 1}
+    assert report["importances"]["return"]["loss.alpha"] > report["importances"]["return"]["critics"]
+    assert report["importances"]["gflops"]["critics"] > report["importances"]["gflops"]["loss.alpha"]
+
+
+def test_an_exported_study_restores_into_a_new_directory_and_reports_the_same(two_objective_sweep, tmp_path, capsys):
+    path, stored = two_objective_sweep
+    export, fresh = tmp_path / "export", tmp_path / "fresh"
+    assert study.main([str(path), "--export", str(export)]) == 0
+    assert study.main([str(fresh), "--restore", str(export)]) == 0
+    capsys.readouterr()
+    restored = study.load_study(str(fresh))
+    assert sorted((t.params["critics"], t.params["loss.alpha"], tuple(t.values)) for t in restored.trials) == sorted(
+        (t.params["critics"], t.params["loss.alpha"], tuple(t.values)) for t in stored.trials
+    )
+    original, again = study.study_report(stored), study.study_report(restored)
+    assert again["best"]["overrides"] == original["best"]["overrides"]
+    assert [p["overrides"] for p in again["pareto"]] == [p["overrides"] for p in original["pareto"]]
+    # a second restore would mix two studies in one file
+    assert study.main([str(fresh), "--restore", str(export)]) == 2
+    assert capsys.readouterr().err == (
+        f"cbdpi: error: {str(fresh)!r}: already holds optuna.db: restore into a directory without a study\n"
+    )
+
+
+def _seed_result(folder, value, status=None):
+    from hydra.core.utils import JobReturn, JobStatus
+    from omegaconf import OmegaConf
+
+    folder.mkdir(parents=True, exist_ok=True)
+    ret = JobReturn(
+        overrides=["critics=2"], hydra_cfg=OmegaConf.create({"hydra": {"runtime": {"output_dir": str(folder)}}})
+    )
+    ret.status, ret.return_value = status or JobStatus.COMPLETED, value
+    return ret
+
+
+def test_a_trial_scores_the_mean_of_its_seeds_and_fails_with_any_of_them(tmp_path):
+    from hydra.core.utils import JobStatus
+
+    from hydra_plugins.cbdpi_study import trial_return
+
+    trial = tmp_path / "trial_a"
+    seeds = [_seed_result(trial / f"seed_{s}", v) for s, v in ((0, -300.0), (1, -100.0), (2, -500.0))]
+    result = trial_return(seeds, ("critics=2",), [0, 1, 2], objectives=1)
+    assert result.status == JobStatus.COMPLETED and result.return_value == -300.0
+    record = json.loads((trial / "trial.json").read_text())
+    assert record["seeds"] == {"0": -300.0, "1": -100.0, "2": -500.0} and record["objective"] == -300.0
+
+    diverged = RuntimeError("non-finite loss")
+    seeds[1] = _seed_result(trial / "seed_1", diverged, JobStatus.FAILED)
+    failed = trial_return(seeds, ("critics=2",), [0, 1, 2], objectives=1)
+    assert failed.status == JobStatus.FAILED
+    with pytest.raises(RuntimeError, match="non-finite loss"):
+        _ = failed.return_value
+    seeds[1] = _seed_result(trial / "seed_1", None)  # a run that evaluated nothing has no objective
+    assert trial_return(seeds, ("critics=2",), [0, 1, 2], objectives=1).status == JobStatus.FAILED

@@ -33,9 +33,10 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from hydra.core.utils import JobReturn, JobStatus
 
+from cbdpi.study import TRIAL_FILE  # in each trial's directory: its seeds' values and its cost
+
 log = logging.getLogger("cbdpi")
 
-TRIAL_FILE = "trial.json"  # in each trial's directory: its seeds' values and its cost
 
 try:  # the sweeper needs the [study] extra; without it, training works and this plugin is absent
     import numpy as np
