@@ -8,6 +8,14 @@ only the trials in flight.
     python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --overrides  # the best trial's overrides
     python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --export docs/runs/studies/cbdpi_Pendulum-v1
     python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --restore docs/runs/studies/cbdpi_Pendulum-v1
+    python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --figure docs/study_Pendulum-v1.png
+
+A one-setting sensitivity curve around the best trial is a grid study of its own, every other
+setting at the best trial's value (``--sensitivity`` prints the arguments; ``--figure`` draws
+each ``<sweep dir>/sensitivity_<setting>`` it finds):
+
+    python train.py -m +search=cbdpi_Pendulum-v1 hydra/launcher=joblib hydra.launcher.n_jobs=2 \
+        $(python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --sensitivity critics=1,2,4,8)
 
 ``--export`` writes ``study.json`` (the report, with each setting's search distribution); the
 runs' own small files go with ``benchmarks/export_runs.py``. ``--restore`` makes a new
@@ -30,6 +38,7 @@ from collections.abc import Sequence
 STORAGE_FILE = "optuna.db"  # conf/search/: the study lives in its sweep directory
 TRIAL_FILE = "trial.json"  # hydra_plugins/cbdpi_study: a trial's seeds' values and its cost
 EXPORT_FILE = "study.json"
+SENSITIVITY_PREFIX = "sensitivity_"  # <sweep dir>/sensitivity_<setting>: a grid study around the best trial
 
 
 def _storage(sweep_dir: str) -> str:
@@ -119,7 +128,7 @@ def export_study(study, sweep_dir: str, out_dir: str) -> str:
     from optuna.distributions import distribution_to_json
     from optuna.trial import TrialState
 
-    report = study_report(study, sweep_dir)
+    report = {**study_report(study, sweep_dir), "sensitivity": sensitivity_curves(sweep_dir)}
     distributions = {}
     for t in study.get_trials(deepcopy=False):
         if t.state == TrialState.COMPLETE:
@@ -163,6 +172,88 @@ def restore_study(export_dir: str, sweep_dir: str) -> int:
     return len(saved.get("trials", []))
 
 
+def sensitivity_arguments(study, sweep_dir: str, setting: str) -> list[str]:
+    """``train.py -m`` arguments of a grid study over ``setting`` (``name=v1,v2,...``) with every
+    other searched setting at the best trial's value, in ``<sweep dir>/sensitivity_<name>``."""
+    from cbdpi.errors import ConfigError
+
+    name, _, values = setting.partition("=")
+    report = study_report(study, sweep_dir)
+    if "best" not in report:
+        raise ConfigError(f"{sweep_dir!r}: no complete trial yet")
+    best = dict(o.split("=", 1) for o in report["best"]["overrides"])
+    if name not in best or not values:
+        raise ConfigError(
+            f"--sensitivity {setting!r}: give one of the study's settings as NAME=V1,V2,... ({sorted(best)})"
+        )
+    directory = os.path.join(os.path.abspath(sweep_dir), SENSITIVITY_PREFIX + name)
+    return [
+        *(f"{k}={v}" for k, v in best.items() if k != name),
+        f"{name}=choice({values})",
+        "hydra/sweeper/sampler=grid",
+        f"hydra.sweeper.study_name={study.study_name}_{name}",
+        f"hydra.sweep.dir={directory}",
+    ]
+
+
+def sensitivity_curves(sweep_dir: str) -> dict[str, list[tuple]]:
+    """Per setting with a ``sensitivity_<setting>`` grid study: ``(value, mean, lowest, highest)``
+    of its complete trials (the seeds' mean and range), in the order of the values."""
+    from optuna.trial import TrialState
+
+    curves = {}
+    for folder in sorted(glob.glob(os.path.join(sweep_dir, SENSITIVITY_PREFIX + "*"))):
+        if not os.path.isfile(os.path.join(folder, STORAGE_FILE)):
+            continue
+        name = os.path.basename(folder)[len(SENSITIVITY_PREFIX) :]
+        records = trial_records(folder)
+        points = []
+        for t in load_study(folder).get_trials(deepcopy=False):
+            seeds = _seeds(t, records) if t.state == TrialState.COMPLETE else None
+            if seeds:
+                points.append((t.params[name], t.values[0], min(seeds.values()), max(seeds.values())))
+        curves[name] = sorted(points, key=lambda p: p[0])
+    return curves
+
+
+def study_figure(report: dict, path: str):
+    """One figure of a study's report (``study_report`` with its ``sensitivity`` curves): its
+    trials' return against compute with the Pareto front (each trial's seeds as a range), the
+    settings' importances for the return, and each sensitivity curve around the best trial."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    curves = report.get("sensitivity", {})
+    panels = 2 + len(curves)
+    fig = Figure(figsize=(4.2 * panels, 3.6), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, panels, squeeze=False)[0]
+    ax = axes[0]
+    for t in report.get("trials", []):
+        seeds = list((t["seeds"] or {}).values()) or [t["return"]]
+        ax.errorbar(t.get("gflops", 0), t["return"], yerr=[[t["return"] - min(seeds)], [max(seeds) - t["return"]]],
+                    fmt="o", color="0.6", ms=4, lw=0.8)  # fmt: skip
+    front = report.get("pareto", [])
+    if front:
+        ax.plot([p["gflops"] for p in front], [p["return"] for p in front], "o-", color="C3", label="Pareto front")
+        ax.legend(loc="lower right", fontsize=8)
+        ax.set_xscale("log")
+    ax.set(xlabel="GFLOPs per env step", ylabel="mean evaluation return (AUC)", title="trials: return vs compute")
+    importances = report.get("importances", {}).get("return", {})
+    top = list(importances.items())[:8][::-1]
+    axes[1].barh([k for k, _ in top], [v for _, v in top], color="C0")
+    axes[1].set(xlabel="importance for the return", title="what the return depends on")
+    axes[1].tick_params(axis="y", labelsize=8)
+    for ax, (name, points) in zip(axes[2:], curves.items(), strict=True):
+        xs = [str(p[0]) for p in points]
+        ax.errorbar(xs, [p[1] for p in points], yerr=[[p[1] - p[2] for p in points], [p[3] - p[1] for p in points]],
+                    fmt="o-", color="C2", capsize=3)  # fmt: skip
+        ax.set(xlabel=name, ylabel="mean evaluation return (AUC)", title=f"{name}, the rest at the best trial")
+    fig.suptitle(f"{report['study']}: {report['complete']} trials, each the mean of its seeds (bars: their range)")
+    fig.savefig(path, dpi=90)
+    return fig
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from cbdpi.errors import ConfigError
 
@@ -173,15 +264,34 @@ def main(argv: Sequence[str] | None = None) -> int:
     what.add_argument("--overrides", action="store_true", help="print only the best trial's overrides")
     what.add_argument("--export", metavar="DIR", help="write DIR/study.json")
     what.add_argument("--restore", metavar="DIR", help="rebuild the sweep directory's study from DIR/study.json")
+    what.add_argument(
+        "--sensitivity", metavar="NAME=V1,V2", help="print a grid study's arguments around the best trial"
+    )
+    what.add_argument(
+        "--figure", metavar="PNG", help="draw the trials, the Pareto front, importances and sensitivities"
+    )
     args = parser.parse_args(argv)
     try:
         if args.restore:
             count = restore_study(args.restore, args.sweep_dir)
             print(f"cbdpi: {count} complete trials restored into {args.sweep_dir}", file=sys.stderr)
             return 0
+        exported = os.path.join(args.sweep_dir, EXPORT_FILE)
+        if args.figure and os.path.isfile(exported) and not os.path.isfile(os.path.join(args.sweep_dir, STORAGE_FILE)):
+            with open(exported) as f:  # an export (--export): the figure from what it saved
+                study_figure(json.load(f), args.figure)
+            return 0
         study = load_study(args.sweep_dir, args.study_name)
         if args.export:
             print(f"cbdpi: wrote {export_study(study, args.sweep_dir, args.export)}", file=sys.stderr)
+            return 0
+        if args.sensitivity:
+            print(" ".join(sensitivity_arguments(study, args.sweep_dir, args.sensitivity)))
+            return 0
+        if args.figure:
+            study_figure(
+                {**study_report(study, args.sweep_dir), "sensitivity": sensitivity_curves(args.sweep_dir)}, args.figure
+            )
             return 0
         report = study_report(study, args.sweep_dir)
     except ConfigError as err:

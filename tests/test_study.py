@@ -141,3 +141,47 @@ def test_a_trial_scores_the_mean_of_its_seeds_and_fails_with_any_of_them(tmp_pat
         _ = failed.return_value
     seeds[1] = _seed_result(trial / "seed_1", None)  # a run that evaluated nothing has no objective
     assert trial_return(seeds, ("critics=2",), [0, 1, 2], objectives=1).status == JobStatus.FAILED
+
+
+def test_a_sensitivity_study_runs_one_setting_around_the_best_trial_and_draws_its_curve(
+    two_objective_sweep, tmp_path, capsys
+):
+    path, stored = two_objective_sweep
+    assert study.main([str(path), "--sensitivity", "critics=1,2,4"]) == 0
+    arguments = capsys.readouterr().out.split()
+    best = max(stored.trials, key=lambda t: t.values[0])
+    assert arguments == [
+        f"loss.alpha={best.params['loss.alpha']}",
+        "critics=choice(1,2,4)",
+        "hydra/sweeper/sampler=grid",
+        "hydra.sweeper.study_name=cbdpi_Pendulum-v1_critics",
+        f"hydra.sweep.dir={path / 'sensitivity_critics'}",
+    ]
+    assert study.main([str(path), "--sensitivity", "gamma=0.9"]) == 2  # not a setting of the study
+    assert "give one of the study's settings" in capsys.readouterr().err
+
+    # the grid study those arguments make, by hand: each critics value's seeds
+    grid = path / "sensitivity_critics"
+    grid.mkdir()
+    storage = f"sqlite:///{grid / 'optuna.db'}"
+    stored_grid = optuna.create_study(study_name="grid", storage=storage, directions=["maximize", "minimize"])
+    for n, critics in enumerate([4, 1, 2]):
+        seeds = {"0": 10.0 * critics, "1": 10.0 * critics + 4}
+        folder = grid / f"trial_{n}"
+        folder.mkdir()
+        (folder / "trial.json").write_text(json.dumps({"overrides": [f"critics={critics}"], "seeds": seeds}))
+        distribution = optuna.distributions.CategoricalDistribution([1, 2, 4])
+        stored_grid.add_trial(
+            optuna.trial.create_trial(
+                params={"critics": critics}, distributions={"critics": distribution}, values=[10.0 * critics + 2, 1.0]
+            )
+        )
+    assert study.sensitivity_curves(str(path)) == {
+        "critics": [(1, 12.0, 10.0, 14.0), (2, 22.0, 20.0, 24.0), (4, 42.0, 40.0, 44.0)]
+    }
+    report = {**study.study_report(stored, str(path)), "sensitivity": study.sensitivity_curves(str(path))}
+    fig = study.study_figure(report, str(tmp_path / "study.png"))
+    pareto, importances, curve = fig.axes
+    (front,) = pareto.get_lines()[-1:]
+    assert list(front.get_xdata()) == [p["gflops"] for p in report["pareto"]]
+    assert curve.get_xlabel() == "critics" and (tmp_path / "study.png").is_file()

@@ -26,7 +26,6 @@ hydra:
     dir: multirun/search_cbdpi_${env.name}
     subdir: trial_${digest:${hydra.job.override_dirname}}/seed_${seed}
   sweeper:
-    sampler: {seed: 0}
     direction: [maximize, minimize]   # mean evaluation AUC, GFLOPs per env step
     seeds: [0, 1, 2]
     study_name: cbdpi_${env.name}

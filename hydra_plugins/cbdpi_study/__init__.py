@@ -40,6 +40,7 @@ log = logging.getLogger("cbdpi")
 
 try:  # the sweeper needs the [study] extra; without it, training works and this plugin is absent
     import numpy as np
+    from hydra_plugins.hydra_optuna_sweeper._impl import create_params_from_overrides
     from hydra_plugins.hydra_optuna_sweeper.config import OptunaSweeperConf
     from hydra_plugins.hydra_optuna_sweeper.optuna_sweeper import OptunaSweeper
 except ImportError:  # pragma: no cover - exercised by an install without the extra
@@ -129,6 +130,11 @@ if OptunaSweeper is not None:
             if impl.n_trials <= 0:
                 log.info("study %s: %d trials complete, nothing to run", impl.study_name, self.complete)
                 return None
+            # a setting fixed on the command line leaves the search space before the sampler sees
+            # it (the grid sampler refuses the continuous ranges of the settings a grid fixes)
+            _, fixed = create_params_from_overrides(list(arguments))
+            if impl.params is not None:
+                impl.params = {k: v for k, v in impl.params.items() if k not in fixed}
             return super().sweep(arguments)
 
         def _trials_to_go(self, storage: str, study_name: str, n_trials: int) -> int:
@@ -138,16 +144,19 @@ if OptunaSweeper is not None:
             self.complete = 0
             try:
                 study = optuna.load_study(study_name=study_name, storage=storage)
+                trials = study.get_trials(deepcopy=False)
             except KeyError:  # a new study
-                return n_trials
-            trials = study.get_trials(deepcopy=False)
-            self.complete = sum(t.state == TrialState.COMPLETE for t in trials)
-            stale = [t for t in trials if t.state in (TrialState.RUNNING, TrialState.WAITING) and t.params]
-            # a relaunch's sampler starts from its configured seed: without this it would draw the
-            # study's first parameters again (the same trial twice); seeded by the study's size instead
+                study, trials = None, []
+            # the sampler is seeded by the study's size: a new study draws the same trials on every
+            # machine, and a relaunch does not draw the study's first parameters again (the same
+            # trial twice), as a sampler seeded in its config would (the grid sampler takes no seed)
             for sampler in (self.sweeper.sampler, getattr(self.sweeper.sampler, "_random_sampler", None)):
                 if hasattr(sampler, "_rng"):
                     sampler._rng = np.random.RandomState(len(trials))
+            if study is None:
+                return n_trials
+            self.complete = sum(t.state == TrialState.COMPLETE for t in trials)
+            stale = [t for t in trials if t.state in (TrialState.RUNNING, TrialState.WAITING) and t.params]
             for trial in stale:  # stopped mid-run: run the same parameters again (their runs continue)
                 if trial.state == TrialState.RUNNING:
                     study._storage.set_trial_state(trial._trial_id, TrialState.FAIL)
