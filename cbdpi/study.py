@@ -71,16 +71,30 @@ def trial_records(sweep_dir: str) -> list[dict]:
         with open(path) as f:
             record = json.load(f)
         record["settings"] = dict(o.split("=", 1) for o in record["overrides"])
+        # wall time, where the seeds' summaries are there: machine- and load-dependent, unlike the
+        # counted GFLOPs, but what small networks cost is mostly per-step overhead FLOPs miss
+        speeds = []
+        for summary in sorted(glob.glob(os.path.join(os.path.dirname(path), "seed_*", "summary.json"))):
+            with open(summary) as f:
+                done = json.load(f)
+            if done.get("frames"):
+                speeds.append(done["seconds"] / done["frames"])
+        record["seconds_per_env_step"] = sum(speeds) / len(speeds) if speeds else None
         records.append(record)
     return records
 
 
-def _seeds(trial, records: list[dict]) -> dict | None:
-    """The seeds' values of the trial whose settings are ``trial.params`` (None if not recorded)."""
+def _record(trial, records: list[dict]) -> dict:
+    """The ``trial.json`` of the trial whose settings are ``trial.params`` ({} if not recorded)."""
     for record in records:
         if all(record["settings"].get(k) == str(v) for k, v in trial.params.items()):
-            return record["seeds"]
-    return None
+            return record
+    return {}
+
+
+def _seeds(trial, records: list[dict]) -> dict | None:
+    """The seeds' values of the trial whose settings are ``trial.params`` (None if not recorded)."""
+    return _record(trial, records).get("seeds")
 
 
 def study_report(study, sweep_dir: str | None = None) -> dict:
@@ -104,7 +118,9 @@ def study_report(study, sweep_dir: str | None = None) -> dict:
 
     def entry(t) -> dict:
         item = {"number": t.number, names[0]: t.values[0], **({"gflops": t.values[1]} if len(names) == 2 else {})}
-        item["seeds"] = _seeds(t, records)
+        record = _record(t, records)
+        item["seeds"] = record.get("seeds")
+        item["seconds_per_env_step"] = record.get("seconds_per_env_step")
         return item
 
     best = max(complete, key=lambda t: sign * t.values[0])

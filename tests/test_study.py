@@ -61,6 +61,9 @@ def two_objective_sweep(tmp_path):
         seeds = {"0": 100 * alpha - 1, "1": 100 * alpha + 1}  # mean: 100 alpha
         overrides = [f"loss.alpha={alpha}", f"critics={critics}", "env=Pendulum-v1"]
         (folder / "trial.json").write_text(json.dumps({"overrides": overrides, "seeds": seeds}))
+        for seed, seconds in (("0", 2.0 * critics), ("1", 4.0 * critics)):  # each seed's run, 100 frames
+            (folder / f"seed_{seed}").mkdir()
+            (folder / f"seed_{seed}" / "summary.json").write_text(json.dumps({"seconds": seconds, "frames": 100}))
         return 100 * alpha, 0.5 * critics
 
     stored.optimize(objective, n_trials=16)
@@ -85,6 +88,7 @@ def test_a_two_objective_study_reports_its_pareto_front_importances_and_seeds(tw
     assert report["best"]["number"] == best.number and report["best"]["return"] == best.values[0]
     alpha = best.params["loss.alpha"]
     assert report["best"]["seeds"] == {"0": 100 * alpha - 1, "1": 100 * alpha + 1}
+    assert report["best"]["seconds_per_env_step"] == pytest.approx(3.0 * best.params["critics"] / 100)
     assert report["importances"]["return"]["loss.alpha"] > report["importances"]["return"]["critics"]
     assert report["importances"]["gflops"]["critics"] > report["importances"]["gflops"]["loss.alpha"]
 
