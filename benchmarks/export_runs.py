@@ -8,30 +8,12 @@ what a repository keeps of long runs. No checkpoint, replay buffer, lock or wand
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cbdpi.run_dir import CHECKPOINT_DIR, LOCK_FILE  # noqa: E402
-
-RESULT_SUFFIXES = (".csv", ".json", ".yaml", ".log")
-NOT_RESULTS = (CHECKPOINT_DIR, "replay_buffer", "wandb", LOCK_FILE, "optuna.db")
-
-
-def export_results(runs: Path, dest: Path) -> int:
-    """Copy the small results under ``runs`` to ``dest``; the number of files copied."""
-    copied = 0
-    for path in sorted(runs.rglob("*")):
-        relative = path.relative_to(runs)
-        if not path.is_file() or path.suffix not in RESULT_SUFFIXES or any(p in NOT_RESULTS for p in relative.parts):
-            continue
-        target = dest / relative
-        target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(path, target)
-        copied += 1
-    return copied
+from cbdpi.export import export_results  # noqa: E402
 
 
 def main(argv=None) -> int:

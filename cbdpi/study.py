@@ -17,8 +17,8 @@ each ``<sweep dir>/sensitivity_<setting>`` it finds):
     python train.py -m +search=cbdpi_Pendulum-v1 hydra/launcher=joblib hydra.launcher.n_jobs=2 \
         $(python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --sensitivity critics=1,2,4,8)
 
-``--export`` writes ``study.json`` (the report, with each setting's search distribution); the
-runs' own small files go with ``benchmarks/export_runs.py``. ``--restore`` makes a new
+``--export`` writes ``study.json`` (the report, with each setting's search distribution) and
+copies the runs' small files (``cbdpi.export``: logs, configs, summaries, trial.json). ``--restore`` makes a new
 ``optuna.db`` in the sweep directory holding the export's complete trials: the study's command
 then runs only the trials it still lacks. The best trial's overrides are what a fresh-seed check
 runs with:
@@ -140,9 +140,14 @@ def study_report(study, sweep_dir: str | None = None) -> dict:
 
 
 def export_study(study, sweep_dir: str, out_dir: str) -> str:
-    """``<out_dir>/study.json``: the report and each setting's search distribution; its path."""
+    """``<out_dir>/study.json`` (the report and each setting's search distribution) and the runs'
+    small files; the path of study.json."""
+    from pathlib import Path
+
     from optuna.distributions import distribution_to_json
     from optuna.trial import TrialState
+
+    from cbdpi.export import export_results
 
     report = {**study_report(study, sweep_dir), "sensitivity": sensitivity_curves(sweep_dir)}
     distributions = {}
@@ -150,6 +155,7 @@ def export_study(study, sweep_dir: str, out_dir: str) -> str:
         if t.state == TrialState.COMPLETE:
             distributions.update({k: distribution_to_json(d) for k, d in t.distributions.items()})
     os.makedirs(out_dir, exist_ok=True)
+    export_results(Path(sweep_dir), Path(out_dir))
     path = os.path.join(out_dir, EXPORT_FILE)
     with open(path, "w") as f:
         json.dump({**report, "distributions": distributions}, f, indent=1)
