@@ -9,6 +9,7 @@ only the trials in flight.
     python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --export docs/runs/studies/cbdpi_Pendulum-v1
     python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --restore docs/runs/studies/cbdpi_Pendulum-v1
     python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --figure docs/study_Pendulum-v1.png
+    python -m cbdpi.study docs/runs/studies/cbdpi_Pendulum-v1 --markdown   # from an export: its tables
 
 A one-setting sensitivity curve around the best trial is a grid study of its own, every other
 setting at the best trial's value (``--sensitivity`` prints the arguments; ``--figure`` draws
@@ -276,6 +277,68 @@ def study_figure(report: dict, path: str):
     return fig
 
 
+def _short(value: str) -> str:
+    """A setting's value for a table: floats to 3 significant digits."""
+    try:
+        number = float(value)
+    except ValueError:
+        return value.strip("'")
+    return value if number.is_integer() and "." not in value and "e" not in value else f"{number:.3g}"
+
+
+def _spread(item: dict) -> str:
+    seeds = list((item.get("seeds") or {}).values())
+    values = f"{item['return']:.0f}"
+    return f"{values} [{min(seeds):.0f}, {max(seeds):.0f}]" if seeds else values
+
+
+def study_markdown(report: dict) -> str:
+    """A study's tables (pandas): the best trial's settings, the Pareto front, the importances."""
+    import pandas as pd
+
+    def seconds(item):
+        value = item.get("seconds_per_env_step")
+        return None if value is None else round(1000 * value)
+
+    seeds = len(report.get("best", {}).get("seeds") or {}) or "?"
+    lines = [
+        f"{report['complete']} complete trials, each the mean of {seeds} seeds (their lowest and highest in brackets)."
+    ]
+    if "best" not in report:
+        return lines[0]
+    best = report["best"]
+    settings = {k: _short(v) for k, v in (o.split("=", 1) for o in best["overrides"])}
+    gflops = best.get("gflops")
+    rows = {
+        "return (AUC)": _spread(best),
+        "GFLOPs per env step": None if gflops is None else round(gflops, 3),
+        "ms per env step": seconds(best),
+    }
+    table = pd.DataFrame({"best trial": {**rows, **settings}})
+    lines += ["", f"The best trial (number {best['number']}):", "", table.to_markdown()]
+    if report.get("pareto"):
+        front = pd.DataFrame(
+            [
+                {"trial": p["number"], "return (AUC)": _spread(p), "GFLOPs": round(p["gflops"], 3), "ms per env step": seconds(p),
+                 **{k.split(".")[-1]: v for k, v in (o.split("=", 1) for o in p["overrides"])
+                    if k in ("critics", "replay_buffer.batch_size", "schedule.critic_gradient_steps")}}
+                for p in report["pareto"]
+            ]
+        )  # fmt: skip
+        lines += ["", "The Pareto front, cheapest first:", "", front.to_markdown(index=False)]
+    importances = pd.DataFrame(report.get("importances", {}))
+    if not importances.empty:
+        importances = importances.fillna(0).sort_values("return", ascending=False)
+        importances.columns = [f"importance for the {c}" for c in importances.columns]
+        lines += [
+            "",
+            "What each setting's value explains (mean decrease in impurity):",
+            "",
+            importances.round(3).to_markdown(),
+        ]
+    return "\n".join(lines)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from cbdpi.errors import ConfigError
 
@@ -292,6 +355,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     what.add_argument(
         "--figure", metavar="PNG", help="draw the trials, the Pareto front, importances and sensitivities"
     )
+    what.add_argument("--markdown", action="store_true", help="print the study's tables as markdown")
     args = parser.parse_args(argv)
     try:
         if args.restore:
@@ -299,9 +363,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"cbdpi: {count} complete trials restored into {args.sweep_dir}", file=sys.stderr)
             return 0
         exported = os.path.join(args.sweep_dir, EXPORT_FILE)
-        if args.figure and os.path.isfile(exported) and not os.path.isfile(os.path.join(args.sweep_dir, STORAGE_FILE)):
-            with open(exported) as f:  # an export (--export): the figure from what it saved
-                study_figure(json.load(f), args.figure)
+        if os.path.isfile(exported) and not os.path.isfile(os.path.join(args.sweep_dir, STORAGE_FILE)):
+            with open(exported) as f:  # an export (--export): what it saved
+                saved = json.load(f)
+            if args.figure:
+                study_figure(saved, args.figure)
+            elif args.markdown:
+                print(study_markdown(saved))
+            else:
+                print(json.dumps(saved))
             return 0
         study = load_study(args.sweep_dir, args.study_name)
         if args.export:
@@ -310,10 +380,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.sensitivity:
             print(" ".join(sensitivity_arguments(study, args.sweep_dir, args.sensitivity)))
             return 0
-        if args.figure:
-            study_figure(
-                {**study_report(study, args.sweep_dir), "sensitivity": sensitivity_curves(args.sweep_dir)}, args.figure
-            )
+        if args.figure or args.markdown:
+            full = {**study_report(study, args.sweep_dir), "sensitivity": sensitivity_curves(args.sweep_dir)}
+            if args.figure:
+                study_figure(full, args.figure)
+            else:
+                print(study_markdown(full))
             return 0
         report = study_report(study, args.sweep_dir)
     except ConfigError as err:

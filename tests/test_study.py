@@ -189,3 +189,24 @@ def test_a_sensitivity_study_runs_one_setting_around_the_best_trial_and_draws_it
     (front,) = pareto.get_lines()[-1:]
     assert list(front.get_xdata()) == [p["gflops"] for p in report["pareto"]]
     assert curve.get_xlabel() == "critics" and (tmp_path / "study.png").is_file()
+
+
+def _rows(table: str) -> list[list[str]]:
+    """A markdown table's body as stripped cells."""
+    lines = [line for line in table.splitlines() if line.startswith("|")]
+    return [[cell.strip() for cell in line.strip("|").split("|")] for line in lines[2:]]
+
+
+def test_the_study_tables_give_the_best_trial_with_its_seeds_range_and_the_front(two_objective_sweep, capsys):
+    path, stored = two_objective_sweep
+    assert study.main([str(path), "--markdown"]) == 0
+    best_part, rest = capsys.readouterr().out.split("The Pareto front, cheapest first:")
+    front_part, importance_part = rest.split("What each setting")
+    best = max(stored.trials, key=lambda t: t.values[0])
+    alpha = 100 * best.params["loss.alpha"]
+    rows = dict(_rows(best_part))
+    assert rows["return (AUC)"] == f"{alpha:.0f} [{alpha - 1:.0f}, {alpha + 1:.0f}]"  # the mean, the seeds' range
+    assert rows["critics"] == str(best.params["critics"]) and rows["GFLOPs per env step"] == f"{best.values[1]:g}"
+    front = _rows(front_part)
+    assert [int(r[0]) for r in front] == [p.number for p in sorted(stored.best_trials, key=lambda t: t.values[1])]
+    assert _rows(importance_part)[0][0] == "loss.alpha"  # the setting the return depends on, first
