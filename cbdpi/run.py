@@ -32,6 +32,7 @@ from cbdpi.builders import (
 from cbdpi.checkpoint import restore_learning, rewind_csv_logs, rng_state, set_rng_state
 from cbdpi.counters import RunCounters, TrainingClock, learning_begun
 from cbdpi.env_state import restore_collector_env
+from cbdpi.episode_log import EPISODES_FILE, EpisodeLog, ended_episodes, episode_scalars
 from cbdpi.errors import NonFiniteLossError
 from cbdpi.hooks import Checkpoints, Evaluation, Logging, NonFiniteGuard, Progress, Summary, TrainScalars
 from cbdpi.run_dir import finished_error, run_lock
@@ -87,6 +88,7 @@ class Run:
         compiled = bool(getattr(self.loss, "compiled", getattr(self.updater, "compiled", False)))
         self.clock = TrainingClock(self.counters.frames, self.counters.seconds)
         self.batch_frames, self.update_metrics, self.interrupted = cfg.collector.frames_per_batch, {}, False
+        self.ended_episodes: list[dict] = []  # the episodes the last batch ended (cbdpi.episode_log)
         self.guard, self.checkpoints = NonFiniteGuard(), Checkpoints(cfg.checkpoint.interval)
         self.logging, self.summary = Logging(logger), Summary()
         self.progress = Progress(cfg.collector.total_frames, self.counters.frames, cfg.logger.log_interval, compiled)
@@ -95,6 +97,7 @@ class Run:
             TrainScalars(cfg.logger.log_interval),
             Evaluation(cfg.eval.interval, cfg.eval.episodes),
             self.logging,  # after the hooks that make scalars
+            EpisodeLog(os.path.join(run_dir, cfg.logger.exp_name, EPISODES_FILE)),  # rewound with the CSV logs
             self.checkpoints,
             self.progress,  # its line shows this batch's evaluation
             self.summary,  # last: it reads what the others did at the end
@@ -126,20 +129,15 @@ class Run:
     def step(self, data: TensorDictBase) -> dict:
         """One collector batch: store it, update (once learning has begun), then the hooks.
         Returns the scalars logged at this frame."""
+        # before the reshape: an episode's env step comes from its time index (the last dimension)
+        self.ended_episodes = ended_episodes(data, self.counters.frames, self.cfg.env.name)
         data = data.reshape(-1)
         self.replay_buffer.extend(data)
         self.counters.frames += data.numel()
         self.batch_frames = data.numel()
-        metrics = {}
-        done = data["next", "done"].squeeze(-1)
-        if done.any():
-            self.counters.last_return = data["next", "episode_reward"][done].mean().item()
-            metrics["train/episode_return"] = self.counters.last_return
-            # ended by the env (a fall, a goal) or by the time limit: returns alone cannot tell
-            metrics["train/episode_terminated"] = data["next", "terminated"].squeeze(-1)[done].float().mean().item()
-            metrics["train/episode_length"] = data["next", "step_count"].squeeze(-1)[done].float().mean().item()
-            # a batch of several frames can end several episodes: the three means above are theirs
-            metrics["train/episodes_ended"] = int(done.sum())
+        metrics = episode_scalars(self.ended_episodes)
+        if self.ended_episodes:
+            self.counters.last_return = metrics["train/episode_return"]
         if self.learning:
             for hook in self.hooks:
                 hook.before_updates(self)
