@@ -22,6 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from cbdpi.command_line import check_command_line
 from cbdpi.errors import ConfigError, NonFiniteLossError
+from cbdpi.labels import run_label
 from cbdpi.run_dir import (
     RunFinished,
     auto_resume_config,
@@ -57,6 +58,8 @@ def main(cfg: DictConfig) -> float:
 
     hydra_cfg = HydraConfig.get()
     resuming = cfg.resume not in (None, "auto")
+    if cfg.label is None and not resuming:  # before resume=auto's check: the label is part of the saved config
+        cfg.label = run_label(cfg.algo, hydra_cfg.overrides.task)
     try:
         if resuming:
             run_dir = os.path.abspath(cfg.resume)

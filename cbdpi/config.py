@@ -111,6 +111,7 @@ class CheckpointConfig:
 @dataclass
 class Config:
     algo: str = MISSING  # set by the algo group (conf/algo/)
+    label: str | None = None  # what the analysis calls the run (null: train.py fills in cbdpi.labels.run_label)
     critics: int = MISSING
     seed: int = MISSING
     compile: bool = MISSING

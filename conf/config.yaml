@@ -9,6 +9,7 @@ defaults:
 
 critics: 16            # Nc, number of critics (4.2: 16)
 seed: 0
+label: null            # the run's name in the analysis (null: the algo and the command line's overrides that change what it measures)
 compile: true          # torch.compile the candidate evaluations and the training losses
 precision: fp32        # fp32 | bf16: the critic fits' matmuls in bf16 (fp32 weights, moments, targets)
 threads: null          # torch intra-op threads (null: torch's default, one per core)

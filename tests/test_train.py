@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import pytest
+from omegaconf import OmegaConf
 
 from cbdpi.builders import check_action_spec
 from cbdpi.errors import ConfigError
@@ -32,6 +33,9 @@ def test_bipedal_walker_csv_run_end_to_end(tmp_path):
     assert latest_checkpoint(str(run_dir)).endswith("000000060")  # the final one; older ones removed
     assert sorted(os.listdir(run_dir / "checkpoints")) == ["000000060", "LATEST"]
     assert "critics: 2" in (run_dir / "config.yaml").read_text()
+    # its name in the analysis: the algo and the overrides that change what it measures
+    label = OmegaConf.load(run_dir / "config.yaml").label
+    assert label.split()[0] == "cbdpi" and "critics=2" in label.split() and "seed=0" not in label
     # the code that ran it: this checkout's commit, +dirty where tracked files differ from it
     if (ROOT / ".git").exists():
         commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True)

@@ -7,6 +7,7 @@ defaults:
   - override /env: BipedalWalker-v3
 resume: auto
 threads: 1
+label: cbdpi (Pendulum-tuned)
 critics: 2
 replay_buffer: {batch_size: 128}
 loss: {alpha: 0.729, actor_lambda: 0.309, gamma: 0.98}
