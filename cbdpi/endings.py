@@ -51,6 +51,12 @@ ENDINGS: dict[str, EnvEndings] = {
     "Pendulum-v1": EnvEndings(lambda reward: TERMINATED),  # never called: it never terminates
 }
 
+# The most a fall can score, for logs that hold no ending (per-batch means): a terminated episode
+# that scored more cannot have been a fall. BipedalWalker-v3's return is its shaping's gain (130
+# per unit of hull progress over a 30-unit scale: 130 x 84 / 30 = 364 from the start to the far
+# end, less its torque costs) with the fall's step at -100 instead: at most 364 - 100 = 264.
+FALL_RETURN_MAX: dict[str, float] = {"BipedalWalker-v3": 264.0}
+
 
 def ending(env: str, terminated: bool, last_reward: float) -> str:
     """How an episode of ``env`` ended, from its final step."""

@@ -12,6 +12,8 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 from cbdpi import endings
+from cbdpi.analysis.report import falls_after
+from cbdpi.analysis.runs import load_run
 from cbdpi.checkpoint import rewind_csv_logs
 from cbdpi.counters import RunCounters
 from cbdpi.episode_log import EPISODES_FILE, EpisodeLog
@@ -67,6 +69,12 @@ def test_a_batch_with_a_fall_the_far_end_and_the_time_limit_logs_three_rows_and_
     # the logger's scalars: the means over the batch's three episodes
     assert metrics["train/episodes_ended"] == 3 and metrics["train/episode_terminated"] == 2 / 3
     assert run.counters.frames == 110 and run.counters.last_return == (-112.5 + 301.0 - 40.0) / 3
+    # read back by the analysis, as a run directory: one fall of three episodes
+    (tmp_path / "config.yaml").write_text(f"algo: cbdpi\nseed: 0\nenv: {{name: {WALKER}}}\n")
+    (tmp_path / "summary.json").write_text('{"eval_returns": [[110, -50.0]], "frames": 110}')
+    read = load_run(tmp_path)
+    assert read.episodes_source == "episodes.csv" and read.episodes["fell"].tolist() == [1.0, 0.0, 0.0]
+    assert falls_after([read], 0) == (1, 3, 1)  # (falls, episodes, seeds)
     Run.step(run, walker_batch())  # the next batch appends, under the one header
     assert path.read_text().count("step,") == 1 and len(path.read_text().splitlines()) == 7
 

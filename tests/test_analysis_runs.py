@@ -1,5 +1,6 @@
-"""cbdpi.run_logs on fabricated run directories: labels, evaluation and training curves, how
-training episodes ended, in-flight and duplicated runs."""
+"""cbdpi.analysis.runs on fabricated run directories: labels, evaluation and training curves, how
+training episodes ended (per episode, or worked back from per-batch means), in-flight and
+duplicated runs."""
 
 import json
 import shutil
@@ -9,7 +10,8 @@ import pytest
 import yaml
 from omegaconf import OmegaConf
 
-from cbdpi import analysis, run_logs
+from cbdpi.analysis import runs as run_logs
+from cbdpi.labels import run_label
 
 STEPS = [1000, 2000, 3000, 4000, 5000]
 OFFSETS = {"base": (-100.0, 0.0, 100.0), "ablation": (-200.0, 0.0, 300.0)}
@@ -57,7 +59,7 @@ def test_load_runs_labels_and_skips_runs_without_returns(runs_dir, capsys):
     assert len(runs) == 6
     assert {run.label for run in runs} == {"cbdpi", "cbdpi network.dueling=false"}
     assert "crashed/0: no evaluation returns, skipped" in capsys.readouterr().err
-    assert run_logs.run_label("sac", ["seed=3", "hydra/launcher=joblib", "+logger.backend=csv"]) == "sac"
+    assert run_label("sac", ["seed=3", "hydra/launcher=joblib", "+logger.backend=csv"]) == "sac"
 
 
 def test_evaluation_returns_between_and_at_evaluations(runs_dir):
@@ -179,13 +181,27 @@ def test_a_batch_that_ended_several_episodes_counts_each_of_them(tmp_path):
     (legacy / f"cbdpi_{env}" / "scalars" / "train" / "episode_terminated.csv").write_text("64,1.0\n128,0.5\n192,1.0\n")
     (legacy / f"cbdpi_{env}" / "scalars" / "train" / "episode_length.csv").write_text("64,40.0\n128,819.5\n192,38.5\n")
     runs = {run.seed: run for run in run_logs.load_runs([tmp_path])}
-    assert runs[0].train_episodes == ((64, -100.0), (128, -60.0), (128, -60.0), (128, -60.0), (192, -30.0))
-    assert [fell for _, fell in runs[0].train_terminated] == [1.0, 1.0, 1.0, 0.0, 0.0]
-    assert [fell for _, fell in runs[1].train_terminated] == [1.0, 1.0, 0.0, 1.0, 1.0]
-    assert len(runs[1].train_episodes) == 5
-    # the episode table numbers them one by one, each with how it ended
-    table = analysis.episode_table([runs[0]])
-    assert table["episode"].tolist() == [1, 2, 3, 4, 5] and table["fell"].tolist() == [1.0, 1.0, 1.0, 0.0, 0.0]
+    assert runs[0].episodes["step"].tolist() == [64, 128, 128, 128, 192]
+    assert runs[0].episodes["return"].tolist() == [-100.0, -60.0, -60.0, -60.0, -30.0]
+    assert runs[0].episodes["terminated"].tolist() == [1.0, 1.0, 1.0, 0.0, 0.0]
+    assert runs[1].episodes["terminated"].tolist() == [1.0, 1.0, 0.0, 1.0, 1.0]
+    assert runs[0].episodes_source == run_logs.FROM_BATCH_MEANS
+    # a fall there: terminated, and at most the 264 a walker's fall can score
+    assert runs[0].episodes["fell"].tolist() == [1.0, 1.0, 1.0, 0.0, 0.0]
+    # the long table numbers each run's episodes one by one, beside its evaluations
+    table = run_logs.long_table([runs[0]])
+    assert table.loc[table.kind == "episode", "episode"].tolist() == [1, 2, 3, 4, 5]
+    assert table.loc[table.kind == "eval", "return"].tolist() == [-100.0, -90.0]
+
+
+def test_a_terminated_walker_episode_above_the_most_a_fall_scores_is_no_fall(tmp_path):
+    # per-batch means only: the far end (terminated, 310) is no fall; -112 terminated is one
+    env = "BipedalWalker-v3"
+    run_dir = tmp_path / env / "tqc" / "0"
+    _make_run(run_dir, "tqc", 0, ["algo=tqc"], [-100.0], 10, env=env)
+    _write_train_episodes(run_dir, env, [(100, -112.0), (1400, 310.0), (3000, -40.0)])
+    (run_dir / f"cbdpi_{env}" / "scalars" / "train" / "episode_terminated.csv").write_text("100,1\n1400,1\n3000,0\n")
+    assert run_logs.load_run(run_dir).episodes["fell"].tolist() == [1.0, 0.0, 0.0]
 
 
 def test_share_of_episodes_the_env_ended_logged_or_derived_from_episode_lengths(tmp_path):
@@ -206,19 +222,18 @@ def test_share_of_episodes_the_env_ended_logged_or_derived_from_episode_lengths(
     _write_train_episodes(logged, env, [(100, -50.0), (130, -120.0)])
     (logged / f"cbdpi_{env}" / "scalars" / "train" / "episode_terminated.csv").write_text("100,0.0\n130,1.0\n")
     runs = {run.seed: run for run in run_logs.load_runs([tmp_path])}
-    assert [ended for _, ended in runs[0].train_terminated] == [0.0, 0.0, 1.0, 1.0]
-    assert runs[1].train_terminated == ((100.0, 0.0), (130.0, 1.0))
-    assert runs[0].terminated_share_at(230, window=2) == 0.5 and runs[0].terminated_share_at(260, window=2) == 1.0
-    # an env whose episodes all ran to the time limit (Pendulum never terminates): never ended early
+    assert runs[0].episodes["terminated"].tolist() == [0.0, 0.0, 1.0, 1.0]
+    assert runs[1].episodes["terminated"].tolist() == [0.0, 1.0]
+    # an env without falls (Pendulum never terminates): no falls known
     pendulum = tmp_path / "Pendulum-v1" / "cbdpi" / "0"
     _make_run(pendulum, "cbdpi", 0, ["algo=cbdpi"], [-100.0, -90.0], 10)
     (pendulum / "config.yaml").write_text(yaml.safe_dump({**config, "env": {"name": "Pendulum-v1", **one_by_one}}))
     _write_train_episodes(pendulum, "Pendulum-v1", [(100, -50.0), (200, -40.0)])
-    assert not run_logs.load_run(pendulum).ended_early and run_logs.load_run(derived).ended_early
+    assert not run_logs.load_run(pendulum).falls_known and run_logs.load_run(derived).falls_known
     # several envs per collector: episode lengths cannot be read off the end steps: unknown
     config["env"]["num_envs"] = 4
     (derived / "config.yaml").write_text(yaml.safe_dump(config))
-    assert run_logs.load_run(derived).train_terminated == ()
+    assert run_logs.load_run(derived).episodes["terminated"].isna().all()
     # a registered Gymnasium env without its own limit in the config: the registry's (1600 steps)
     cfg = OmegaConf.create({"env": {"name": env, "constructor": "torchrl.envs.GymEnv", "max_episode_steps": None}})
     assert run_logs._time_limit(cfg) == 1600
@@ -248,3 +263,23 @@ def test_a_stopped_run_has_no_wall_time_and_its_commit_from_the_newest_start(tmp
     assert (run_a.seconds, run_a.updates, run_a.commit) == (120.0, 40, "a8dd596")
     assert (run_b.seconds, run_b.updates, run_b.commit) == (None, None, "2bbee35+dirty")
     assert run_b.frames == 2500  # where it stopped, past its last evaluation (1000)
+
+
+def test_a_run_is_labelled_by_its_setting_else_by_runs_yaml_which_also_gives_commit_and_cpu(tmp_path):
+    old = tmp_path / "export" / "BipedalWalker-v3" / "sac" / "0"  # no label setting, no commit recorded
+    _make_run(old, "sac", 0, ["algo=sac", "seed=0"], [-100.0], 10, env="BipedalWalker-v3")
+    new = tmp_path / "export" / "BipedalWalker-v3" / "tqc" / "0"
+    _make_run(new, "tqc", 0, ["algo=tqc"], [-50.0], 10, env="BipedalWalker-v3")
+    config = yaml.safe_load((new / "config.yaml").read_text()) | {"label": "TQC (its own)"}
+    (new / "config.yaml").write_text(yaml.safe_dump(config))
+    folders = {"BipedalWalker-v3/sac": {"label": "SAC (paper)", "commit": "a8dd596", "cpu": "Xeon, shared"}}
+    folders["BipedalWalker-v3/tqc"] = {"label": "not this one"}
+    (tmp_path / "export" / "runs.yaml").write_text(yaml.safe_dump({"folders": folders}))
+    runs = {run.path.parent.name: run for run in run_logs.load_runs([tmp_path / "export" / "BipedalWalker-v3"])}
+    assert runs["sac"].label == "SAC (paper)" and runs["tqc"].label == "TQC (its own)"
+    assert (runs["sac"].commit, runs["sac"].commit_note, runs["sac"].cpu) == (
+        "a8dd596",
+        run_logs.COMMIT_FROM_LOG,
+        "Xeon, shared",
+    )
+    assert runs["tqc"].commit is None and runs["tqc"].commit_note == ""

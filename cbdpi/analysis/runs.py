@@ -1,49 +1,49 @@
-"""Run directories read back: each run's evaluation returns, training episodes and how they
-ended, from what train.py writes (``config.yaml``, ``summary.json``, the CSV logger's scalars).
+"""Run directories read back: each run's evaluation returns and training episodes, from what
+train.py writes (``config.yaml``, ``summary.json``, ``episodes.csv`` and the CSV logger's scalars),
+and all of them as one long DataFrame (``long_table``).
 
 Each path is a run directory or a folder searched recursively for them (a Hydra multirun sweep,
-the exports under ``docs/runs/``); runs still in flight or stopped are read from their CSV logs. A
-run is labelled by its ``algo`` plus the command-line overrides that change the experiment (not
-the seed, Hydra, logging, threads, compile, checkpoint or run-length settings), so the seeds of
-one setting group together: ``cbdpi``, ``cbdpi critics=16``, ``sac``. ``cbdpi.analysis`` makes
-the statistics, tables and figures of them."""
+the exports under ``docs/runs/``); runs still in flight or stopped are read from their CSV logs.
+A run's label is its ``label`` setting (``cbdpi.labels``); for runs from before that setting, the
+entry of a ``runs.yaml`` in a folder above it (``docs/runs/runs.yaml``: the label, and the commit
+and CPU its files do not record), else ``algo`` plus the command-line overrides that change what
+it measures.
+
+Training episodes come from ``episodes.csv`` (one row per episode, how it ended included). Older
+runs logged per collector batch the means over the episodes it ended; they are worked back into
+episodes (``_batch_episodes``), each with its batch's mean return, and a fall there is a
+terminated episode that scored at most the most a fall can (``cbdpi.endings.FALL_RETURN_MAX``):
+an approximation, said in the tables.
+"""
 
 from __future__ import annotations
 
-import argparse
 import csv
 import hashlib
 import json
 import math
 import re
 import sys
-from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import yaml
 from omegaconf import OmegaConf
 
-# override keys (or key prefixes, ending in ".") that do not change what a run measures
-IGNORED_OVERRIDES = (
-    "seed",
-    "env",
-    "algo",
-    "threads",
-    "compile",
-    "collector.total_frames",
-    "replay_buffer.memmap",
-    "hydra.",
-    "hydra/",
-    "logger.",
-    "checkpoint.",
-    "eval.interval",  # how often a run is measured, not what it learns
-    "resume",
-    "experiment",  # the grid a run belongs to (conf/experiment/): its cells' settings are overrides of their own
-)
+from cbdpi.endings import FALL_RETURN_MAX, fall_endings
+from cbdpi.episode_log import EPISODES_FILE
+from cbdpi.labels import IGNORED_OVERRIDES, run_label
+
 DEFAULT_TRAIN_WINDOW = 10  # episodes
+RUNS_FILE = "runs.yaml"  # what exported runs' own files do not say (label, commit, CPU), by folder
+EPISODE_COLUMNS = ["step", "return", "length", "terminated", "ending", "fell"]
+# where a run's episodes come from: one row each, or worked back from per-batch means
+EXACT, FROM_BATCH_MEANS = "episodes.csv", "per-batch means"
+COMMIT_FROM_LOG = "from the experiment log, not recorded by the run"
 
 
 class NoRunsError(FileNotFoundError):
@@ -60,17 +60,18 @@ class Run:
     returns: np.ndarray  # mean deterministic return at those steps
     seconds: float | None  # wall time from summary.json (None: run not finished)
     updates: int | None = None  # updates done, from summary.json (None: run not finished)
-    # the commit the run's code came from: summary.json's, else its train.log's newest start line
+    # the commit the run's code came from: summary.json's, else its train.log's newest start
+    # line, else runs.yaml's (``commit_note`` then says so)
     commit: str | None = None
-    # (env step, return) of every training episode, from the CSV log (empty: not logged as CSV)
-    train_episodes: tuple[tuple[float, float], ...] = ()
+    commit_note: str = ""
+    cpu: str = ""  # the machine it ran on, where runs.yaml says
+    # one row per training episode (EPISODE_COLUMNS); ``fell`` NaN where not known
+    episodes: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=EPISODE_COLUMNS))
+    episodes_source: str = ""  # EXACT, FROM_BATCH_MEANS or "" (none logged)
     # the env steps the run has reached: summary.json's, or, for a run stopped or still in
     # flight, its last logged step or the frames it last stopped at, whichever is further (None:
     # unknown, no limit)
     frames: float | None = None
-    # (env step, 1.0 or 0.0) of every training episode: ended by the env rather than by its time
-    # limit (empty: neither logged nor derivable, see ``_training_episodes``)
-    train_terminated: tuple[tuple[float, float], ...] = ()
     # a digest of what the run measures: its config without the keys IGNORED_OVERRIDES names
     setting: str = ""
     # gradient steps of each critic per update: 1 for the peers, Algorithm 1's
@@ -78,34 +79,23 @@ class Run:
     critic_steps_per_update: int = 1
 
     @property
-    def ended_early(self) -> bool:
-        """Whether any training episode was ended by the env (never, e.g., on Pendulum: no column)."""
-        return any(ended for _, ended in self.train_terminated)
-
-    def first_train_step_reaching(self, threshold: float) -> int | None:
-        """The env step at which the first training episode with return >= ``threshold`` ended."""
-        return next((int(step) for step, value in self.train_episodes if value >= threshold), None)
+    def falls_known(self) -> bool:
+        return bool(len(self.episodes)) and bool(self.episodes["fell"].notna().any())
 
     def smoothed_train(self, window: int = DEFAULT_TRAIN_WINDOW) -> tuple[np.ndarray, np.ndarray]:
         """(env steps, returns): the mean of each run of ``window`` consecutive training episodes,
         at the step the last of them ended; full windows only, so one lucky early episode cannot
         make the curve cross a threshold."""
-        return _trailing_means(self.train_episodes, window)
+        means = self.episodes["return"].astype(float).rolling(window, min_periods=window).mean()
+        kept = means.notna().to_numpy()
+        return self.episodes["step"].to_numpy(dtype=float)[kept], means.to_numpy()[kept]
 
     def smoothed_train_at(self, step: float, window: int = DEFAULT_TRAIN_WINDOW) -> float | None:
         """The smoothed training return at ``step`` (the last full window ended by then); None
         before the first full window or past the steps the run has reached."""
-        return self._at(self.smoothed_train(window), step)
-
-    def terminated_share_at(self, step: float, window: int = DEFAULT_TRAIN_WINDOW) -> float | None:
-        """The share of the last ``window`` training episodes ended by ``step`` that the env ended
-        before its time limit; None as for ``smoothed_train_at``, or when not known."""
-        return self._at(_trailing_means(self.train_terminated, window), step)
-
-    def _at(self, curve: tuple[np.ndarray, np.ndarray], step: float) -> float | None:
         if self.frames is not None and step > self.frames:
             return None
-        steps, values = curve
+        steps, values = self.smoothed_train(window)
         index = np.searchsorted(steps, step, side="right") - 1
         return float(values[index]) if index >= 0 else None
 
@@ -127,33 +117,24 @@ class Run:
         return int(self.steps[hits[0]]) if len(hits) else None
 
 
-def _trailing_means(series: Sequence[tuple[float, float]], window: int) -> tuple[np.ndarray, np.ndarray]:
-    """(steps, means) of each run of ``window`` consecutive ``(step, value)`` rows, at the step of
-    the last of them; full windows only."""
-    if len(series) < window:
-        return np.empty(0), np.empty(0)
-    steps, values = np.asarray(series, dtype=float).T
-    return steps[window - 1 :], np.convolve(values, np.ones(window) / window, mode="valid")
+def long_table(runs: Sequence[Run]) -> pd.DataFrame:
+    """Every run's evaluations and training episodes as one long DataFrame: a row per evaluation
+    (``kind`` "eval") and per training episode (``kind`` "episode", numbered by ``episode``), with
+    the run's env, label, seed and path."""
+    frames = []
+    for run in runs:
+        who = {"env": run.env, "label": run.label, "seed": run.seed, "run": str(run.path)}
+        frames.append(pd.DataFrame({**who, "kind": "eval", "step": run.steps, "return": run.returns}))
+        if len(run.episodes):
+            episodes = run.episodes.assign(**who, kind="episode", episode=np.arange(1, len(run.episodes) + 1))
+            frames.append(episodes)
+    columns = ["env", "label", "seed", "run", "kind", "episode", *EPISODE_COLUMNS]
+    table = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=columns)
+    return table.reindex(columns=columns)
 
 
 def _warn(message: str) -> None:
     print(f"cbdpi: warning: {message}", file=sys.stderr)
-
-
-def _is_ignored(override: str) -> bool:
-    key = override.split("=", 1)[0].lstrip("+~")
-    return any(key == ig or (ig.endswith((".", "/")) and key.startswith(ig)) for ig in IGNORED_OVERRIDES)
-
-
-def run_label(algo: str, overrides: Iterable[str]) -> str:
-    """``algo`` followed by the experiment-changing overrides, sorted: ``cbdpi loss.stabilize=false``."""
-    return " ".join([algo, *sorted(_normalised(o) for o in overrides if not _is_ignored(o))])
-
-
-def _normalised(override: str) -> str:
-    # Hydra writes a multirun job's `x=false` as `x=False`: one setting, one label
-    key, sep, value = override.partition("=")
-    return f"{key}={value.lower()}" if sep and value in ("True", "False") else override
 
 
 # what a run's digest leaves out: what IGNORED_OVERRIDES names, but of the env only its name (the
@@ -189,12 +170,21 @@ def _find_run_dirs(path: Path) -> list[Path]:
     return sorted(found)
 
 
+def _log_dirs(run_dir: Path, cfg) -> list[Path]:
+    """Where the run's logs may be: ``<run dir>/<logger.exp_name>``, else any folder holding scalars."""
+    exp_name = OmegaConf.select(cfg, "logger.exp_name", default=None)
+    dirs = [run_dir / exp_name] if exp_name else []
+    return (
+        dirs
+        + sorted(p.parent for p in run_dir.glob(f"*/{EPISODES_FILE}"))
+        + sorted(p.parent for p in run_dir.glob("*/scalars"))
+    )
+
+
 def _csv_log(run_dir: Path, cfg, name: str) -> list[tuple[float, float]]:
     """``(step, value)`` rows of the CSV logger's ``scalars/<name>.csv`` ([] if absent)."""
-    exp_name = OmegaConf.select(cfg, "logger.exp_name", default=None)
-    candidates = [run_dir / exp_name / f"scalars/{name}.csv"] if exp_name else []
-    candidates += sorted(run_dir.glob(f"*/scalars/{name}.csv"))
-    for csv_path in candidates:
+    for log_dir in _log_dirs(run_dir, cfg):
+        csv_path = log_dir / f"scalars/{name}.csv"
         if csv_path.is_file():
             with open(csv_path) as f:
                 return [(float(row[0]), float(row[1])) for row in csv.reader(f) if len(row) >= 2]
@@ -217,26 +207,47 @@ def _time_limit(cfg) -> int | None:
     return min(limits) if limits else None
 
 
-def _training_episodes(run_dir: Path, cfg) -> tuple[tuple[tuple[float, float], ...], tuple[tuple[float, float], ...]]:
-    """``(episodes, terminated)``: per training episode, ``(end step, return)`` and ``(end step,
-    1.0 if the env ended it else 0.0)``. train.py logs the means over the episodes one collector
-    batch ended, and their number (``train/episodes_ended``); such a row stands here for that many
-    episodes, each with the batch's mean return, as many of them ended by the env as its share
-    says. Logs without the number: the least number that makes the share and the mean length
-    whole (0.5 or a mean length of 819.5: two episodes); a batch whose episodes all ended the same
-    way, with a whole mean length, counts as one there."""
+def _training_episodes(run_dir: Path, cfg, env: str) -> tuple[pd.DataFrame, str]:
+    """The run's training episodes (EPISODE_COLUMNS) and where they come from."""
+    for log_dir in _log_dirs(run_dir, cfg):
+        path = log_dir / EPISODES_FILE
+        if path.is_file():
+            table = pd.read_csv(path)
+            table["fell"] = table["ending"].isin(fall_endings(env)).astype(float) if fall_endings(env) else np.nan
+            return table.sort_values("step", kind="stable").reset_index(drop=True)[EPISODE_COLUMNS], EXACT
+    table = _batch_episodes(run_dir, cfg)
+    if table.empty:
+        return pd.DataFrame(columns=EPISODE_COLUMNS), ""
+    if env in FALL_RETURN_MAX:
+        table["fell"] = ((table["terminated"] == 1) & (table["return"] <= FALL_RETURN_MAX[env])).astype(float)
+        table.loc[table["terminated"].isna(), "fell"] = np.nan
+    return table.reindex(columns=EPISODE_COLUMNS), FROM_BATCH_MEANS
+
+
+def _batch_episodes(run_dir: Path, cfg) -> pd.DataFrame:
+    """Episodes worked back from logs that hold, per collector batch, the means over the episodes
+    it ended (``train/episode_return``, ``train/episode_terminated``, ``train/episode_length``)
+    and their number (``train/episodes_ended``, from later logs): a row stands for that many
+    episodes, each with the batch's mean return, as many of them terminated as its share says.
+    Logs without the number: the least number that makes the share and the mean length whole
+    (0.5 or a mean length of 819.5: two episodes). Logs without the share: derived from the end
+    steps where one env collects one frame a batch (``_derived_terminations``)."""
     returns = sorted(_csv_log(run_dir, cfg, "train/episode_return"))
+    if not returns:
+        return pd.DataFrame(columns=["step", "return", "terminated"])
     logged = dict(_csv_log(run_dir, cfg, "train/episode_terminated"))
     if not logged:
-        return tuple(returns), _derived_terminations(cfg, returns)
+        table = pd.DataFrame(returns, columns=["step", "return"])
+        table["terminated"] = _derived_terminations(cfg, table["step"].to_numpy())
+        return table
     counts = dict(_csv_log(run_dir, cfg, "train/episodes_ended"))
     lengths = dict(_csv_log(run_dir, cfg, "train/episode_length"))
     most = max(1, int(OmegaConf.select(cfg, "collector.frames_per_batch", default=None) or 1))
-    episodes, terminated = [], []
+    rows = []
     for step, value in returns:
         share = logged.get(step)
         if share is None:  # a return without its share: one episode, how it ended unknown
-            episodes.append((step, value))
+            rows.append((step, value, np.nan))
             continue
         if step in counts:
             count = int(counts[step])
@@ -244,26 +255,23 @@ def _training_episodes(run_dir: Path, cfg) -> tuple[tuple[tuple[float, float], .
             means = (share, lengths.get(step, 1.0))
             count = math.lcm(*(Fraction(mean).limit_denominator(most).denominator for mean in means))
         ended = round(share * count)
-        episodes += [(step, value)] * count
-        terminated += [(step, 1.0)] * ended + [(step, 0.0)] * (count - ended)
-    return tuple(episodes), tuple(terminated)
+        rows += [(step, value, 1.0)] * ended + [(step, value, 0.0)] * (count - ended)
+    return pd.DataFrame(rows, columns=["step", "return", "terminated"])
 
 
-def _derived_terminations(cfg, train_episodes) -> tuple[tuple[float, float], ...]:
+def _derived_terminations(cfg, ends: np.ndarray) -> np.ndarray:
     """For runs that did not log ``train/episode_terminated``, whether the env ended each episode,
     derived from the episodes' end steps: with one env and one frame per collected batch,
     consecutive end steps differ by an episode's length, and an episode shorter than the time
-    limit was ended by the env (empty: not derivable)."""
+    limit was ended by the env (NaN: not derivable)."""
     one_by_one = all(
         OmegaConf.select(cfg, key, default=None) == 1
         for key in ("env.num_envs", "collector.frames_per_batch", "collector.num_collectors")
     )
-    limit = _time_limit(cfg) if one_by_one and train_episodes else None
+    limit = _time_limit(cfg) if one_by_one and len(ends) else None
     if limit is None:
-        return ()
-    ends = [step for step, _ in train_episodes]
-    lengths = np.diff([0.0, *ends])
-    return tuple((end, float(length < limit)) for end, length in zip(ends, lengths, strict=True))
+        return np.full(len(ends), np.nan)
+    return (np.diff(np.concatenate([[0.0], ends])) < limit).astype(float)
 
 
 def _commit(run_dir: Path, summary: dict) -> str | None:
@@ -280,6 +288,19 @@ def _commit(run_dir: Path, summary: dict) -> str | None:
 def _eval_returns(run_dir: Path, summary: dict, cfg) -> list[tuple[float, float]]:
     pairs = summary.get("eval_returns") or _csv_log(run_dir, cfg, "eval/return")  # CSV: unfinished run
     return [(float(s), float(r)) for s, r in pairs if r is not None and math.isfinite(float(r))]
+
+
+def folder_notes(run_dir: Path) -> dict:
+    """The ``runs.yaml`` entry of a run's folder (the one holding its seeds), from the nearest
+    folder above it that has a ``runs.yaml``: ``{label, commit, cpu}``, each optional."""
+    folder = run_dir.resolve().parent
+    for above in [folder, *folder.parents]:
+        notes = above / RUNS_FILE
+        if notes.is_file():
+            entries = (yaml.safe_load(notes.read_text()) or {}).get("folders") or {}
+            key = str(folder.relative_to(above)) if folder != above else "."
+            return entries.get(key) or {}
+    return {}
 
 
 def load_run(run_dir: str | Path) -> Run | None:
@@ -303,27 +324,35 @@ def load_run(run_dir: str | Path) -> Run | None:
         return None
     overrides_path = run_dir / ".hydra" / "overrides.yaml"
     overrides = (yaml.safe_load(overrides_path.read_text()) or []) if overrides_path.is_file() else []
-    algo = OmegaConf.select(cfg, "algo", default=None) or "cbdpi"  # runs from before the algo switch
+    algo = str(OmegaConf.select(cfg, "algo", default=None) or "cbdpi")  # runs from before the algo switch
+    env = str(OmegaConf.select(cfg, "env.name", default="unknown"))
+    notes = folder_notes(run_dir)
+    commit, note = _commit(run_dir, summary), ""
+    if commit is None and notes.get("commit"):
+        commit, note = str(notes["commit"]), COMMIT_FROM_LOG
     steps, returns = zip(*pairs)
-    train_episodes, train_terminated = _training_episodes(run_dir, cfg)
+    episodes, source = _training_episodes(run_dir, cfg, env)
+    last_episode = [float(episodes["step"].iloc[-1])] if len(episodes) else []
     return Run(
         path=run_dir,
-        env=str(OmegaConf.select(cfg, "env.name", default="unknown")),
-        label=run_label(str(algo), overrides),
+        env=env,
+        label=OmegaConf.select(cfg, "label", default=None) or notes.get("label") or run_label(algo, overrides),
         seed=OmegaConf.select(cfg, "seed", default=None),
         steps=np.asarray(steps, dtype=float),
         returns=np.asarray(returns, dtype=float),
         seconds=summary.get("seconds"),
         updates=summary.get("updates"),
-        commit=_commit(run_dir, summary),
-        train_episodes=train_episodes,
-        train_terminated=train_terminated,
+        commit=commit,
+        commit_note=note,
+        cpu=str(notes.get("cpu") or ""),
+        episodes=episodes,
+        episodes_source=source,
         setting=_setting(cfg),
         critic_steps_per_update=int(OmegaConf.select(cfg, "schedule.critic_gradient_steps", default=None) or 1)
-        if str(algo) == "cbdpi"
+        if algo == "cbdpi"
         else 1,
         # a stopped run reached at least the frames it stopped at, past its last logged episode
-        frames=summary.get("frames", max([steps[-1], stopped_at, *(step for step, _ in train_episodes[-1:])])),
+        frames=summary.get("frames", max([steps[-1], stopped_at, *last_episode])),
     )
 
 
@@ -373,55 +402,3 @@ def _told_apart(runs: list[Run]) -> list[Run]:
         for run in group:
             run.label = f"{run.label} ({run.path.parent.name if one_to_one else run.setting})"
     return runs
-
-
-def parse_thresholds(values: Iterable[str], option: str = "--threshold") -> dict[str, float]:
-    """``["Pendulum-v1=-200,MountainCarContinuous-v0=90"]`` -> ``{env: threshold}``."""
-    thresholds = {}
-    for value in values:
-        for item in filter(None, value.split(",")):
-            env, sep, number = item.rpartition("=")
-            try:
-                if not sep or not env:
-                    raise ValueError
-                thresholds[env] = float(number)
-            except ValueError:
-                raise argparse.ArgumentTypeError(f"{option} {item!r}: expected ENV=NUMBER") from None
-    return thresholds
-
-
-def parse_crossings(values: Iterable[str]) -> dict[str, list[float]]:
-    """``["Env=-100,Env=0", "Env=100"]`` -> ``{"Env": [-100.0, 0.0, 100.0]}``."""
-    crossings: dict[str, list[float]] = {}
-    for value in values:
-        for item in filter(None, value.split(",")):
-            for env, number in parse_thresholds([item], "--train-crossing").items():
-                crossings.setdefault(env, []).append(number)
-    return crossings
-
-
-def parse_names(values: Iterable[str], envs: Iterable[str]) -> dict[tuple[str | None, str], str]:
-    """``["LABEL=NAME", "ENV:LABEL=NAME"]`` -> ``{(None, LABEL): NAME, (ENV, LABEL): NAME}``.
-
-    Labels hold "=" themselves (overrides), so the name is what follows the last one; a label is
-    scoped to an env only where it starts with one of ``envs`` and a colon.
-    """
-    names = {}
-    for value in values:
-        label, sep, name = value.rpartition("=")
-        if not sep or not label:
-            continue  # counted as missing by the caller
-        env = next((env for env in envs if label.startswith(f"{env}:")), None)
-        names[(env, label[len(env) + 1 :] if env else label)] = name
-    return names
-
-
-def parse_steps(value: str) -> tuple[str | None, list[int]]:
-    """``5000,10000`` (every env) or ``ENV=5000,10000`` -> ``(env or None, steps)``."""
-    env, sep, numbers = value.rpartition("=")
-    try:
-        return (env if sep else None), [int(float(s)) for s in numbers.split(",") if s]
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"--steps {value!r}: expected comma-separated step counts, optionally after ENV="
-        ) from None
