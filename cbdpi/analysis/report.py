@@ -549,7 +549,10 @@ def env_figure(env: str, labels: dict[str, list[Run]], reps: int = 300, window: 
             )
         else:  # one seed: its own curve
             axes[0].plot(runs[0].steps, runs[0].returns, color=color, lw=1.8, label=f"{label} (1 seed)")
-        per_step = episode_curves(runs, grid, window).groupby("step")[["train", "falls"]].mean()
+        curves = episode_curves(runs, grid, window)
+        # only where every seed has got to: a mean over fewer seeds would jump where one stops
+        per_step = curves.groupby("step").agg(train=("train", "mean"), falls=("falls", "mean"), runs=("run", "size"))
+        per_step = per_step[per_step["runs"] == curves["run"].nunique()]
         axes[1].plot(per_step.index, per_step["train"], color=color, lw=1.5)
         if falls and per_step["falls"].notna().any():
             axes[2].plot(per_step.index, per_step["falls"], color=color, lw=1.5)
@@ -562,10 +565,14 @@ def env_figure(env: str, labels: dict[str, list[Run]], reps: int = 300, window: 
     axes[0].set_title(
         f"{env}: evaluation return, IQM\n(band: 95% CI from 5 seeds, the seeds' range below)", fontsize=10
     )
-    axes[1].set_title(f"training return (mean of {window} episodes),\nmean over seeds", fontsize=10)
+    axes[1].set_title(
+        f"training return (mean of {window} episodes),\nmean over seeds, to the shortest seed", fontsize=10
+    )
     axes[1].set(xlabel="env steps", ylabel="return")
     if falls:
-        axes[2].set_title("training episodes ended by a fall so far,\nmean over seeds", fontsize=10)
+        axes[2].set_title(
+            "training episodes ended by a fall so far,\nmean over seeds, to the shortest seed", fontsize=10
+        )
         axes[2].set(xlabel="env steps", ylabel="falls")
     axes[0].legend(fontsize=8, loc="upper left")
     for ax in axes:
