@@ -181,8 +181,8 @@ def test_resume_with_a_memory_mapped_buffer(tmp_path):
 def test_resuming_drops_a_stop_summary_that_went_past_the_checkpoint(tmp_path):
     # a stop's summary.json says how far the stopped process got; a run resumed from an earlier
     # checkpoint is short of that until it catches up, and the logs read back must say so
-    from cbdpi.run import Run
     from cbdpi.analysis.runs import load_run
+    from cbdpi.run import Run
 
     overrides = [*SMALL, "collector.total_frames=150", "checkpoint.interval=0", "eval.interval=50"]
     train(compose_config(overrides), str(tmp_path))
