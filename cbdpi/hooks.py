@@ -245,12 +245,36 @@ class Progress(Hook):
         self.bar.close()
 
 
+def cpu_model() -> str:
+    """The CPU's model name (Linux), else what ``platform`` says."""
+    import platform
+
+    try:
+        with open("/proc/cpuinfo") as f:
+            return next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        return platform.processor() or platform.machine()
+
+
 class Summary(Hook):
     """At the end, ``summary.json`` in the run directory: the evaluations, frames, updates,
-    training time, last returns, the objective a sweeper optimises and the code version."""
+    training time, last returns, the objective a sweeper optimises, the code version and the
+    machine (its CPU, and the share of a core per torch thread this process had: well below 1
+    when more threads ran than the machine has cores, so its times are a shared core's)."""
 
     def __init__(self):
         self.written: dict | None = None
+        self.started = (time.perf_counter(), time.process_time())
+
+    def machine(self) -> dict:
+        wall, cpu = time.perf_counter() - self.started[0], time.process_time() - self.started[1]
+        threads = torch.get_num_threads()
+        return {
+            "cpu": cpu_model(),
+            "logical_cpus": os.cpu_count(),
+            "threads": threads,
+            "core_share": round(cpu / (wall * threads), 3) if wall > 0 else None,
+        }
 
     def at_end(self, run, metrics: dict) -> None:
         counters = run.counters
@@ -265,6 +289,7 @@ class Summary(Hook):
             "last_train_return": None if math.isnan(counters.last_return) else counters.last_return,
             "objective": evaluation_objective(counters.eval_returns),
             "code_version": run.code_version,  # of the process that wrote this (a resume may run other code)
+            "machine": self.machine(),  # of that process too
         }
         with open(os.path.join(run.run_dir, "summary.json"), "w") as f:
             json.dump(self.written, f)

@@ -283,3 +283,14 @@ def test_a_run_is_labelled_by_its_setting_else_by_runs_yaml_which_also_gives_com
         "Xeon, shared",
     )
     assert runs["tqc"].commit is None and runs["tqc"].commit_note == ""
+
+
+def test_a_run_without_notes_names_the_cpu_its_summary_records_and_whether_its_core_was_shared(tmp_path):
+    for seed, (name, share) in enumerate((("crowded", 0.55), ("alone", 0.97))):
+        run_dir = tmp_path / "export" / "Pendulum-v1" / name / str(seed)
+        _make_run(run_dir, "tqc", seed, ["algo=tqc", f"seed={seed}"], [-150.0], 10)
+        summary = json.loads((run_dir / "summary.json").read_text())
+        summary["machine"] = {"cpu": "AMD EPYC", "logical_cpus": 2, "threads": 1, "core_share": share}
+        (run_dir / "summary.json").write_text(json.dumps(summary))
+    runs = {run.path.parent.name: run for run in run_logs.load_runs([tmp_path / "export" / "Pendulum-v1"])}
+    assert runs["crowded"].cpu == "AMD EPYC, shared" and runs["alone"].cpu == "AMD EPYC, own core"

@@ -26,6 +26,12 @@ def test_bipedal_walker_csv_run_end_to_end(tmp_path):
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["frames"] == 60 and summary["updates"] == 41  # updates from frame 20 on
     assert len(summary["eval_returns"]) == 2
+    # the machine that ran it: its CPU, and a core share of at most one per thread (up to timer noise)
+    from cbdpi.hooks import cpu_model
+
+    machine = summary["machine"]
+    assert machine["cpu"] == cpu_model() and machine["logical_cpus"] == os.cpu_count()
+    assert 0 < machine["core_share"] <= 1.2
     scalars = run_dir / "cbdpi_BipedalWalker-v3" / "scalars"
     logged = ("train/loss_critic", "train/loss_actor", "train/loss_vae", "eval/return", "eval/ended_early")
     for name in (*logged, "eval/episode_length", "perf/env_steps_per_s"):

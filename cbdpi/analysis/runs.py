@@ -274,6 +274,19 @@ def _derived_terminations(cfg, ends: np.ndarray) -> np.ndarray:
     return (np.diff(np.concatenate([[0.0], ends])) < limit).astype(float)
 
 
+SHARED_BELOW = 0.9  # a core share below this: the run's threads waited for a core (summary.json's machine)
+
+
+def _machine(summary: dict) -> str:
+    """The CPU a run's summary names, and whether its core was shared ("" where it names none)."""
+    machine = summary.get("machine") or {}
+    if not machine.get("cpu"):
+        return ""
+    share = machine.get("core_share")
+    how = "" if share is None else ", shared" if share < SHARED_BELOW else ", own core"
+    return f"{machine['cpu']}{how}"
+
+
 def _commit(run_dir: Path, summary: dict) -> str | None:
     """The commit the run's code came from: summary.json's ``code_version``, else the newest
     starting line of its train.log (``... code <sha>``), shortened to 7 digits."""
@@ -344,7 +357,7 @@ def load_run(run_dir: str | Path) -> Run | None:
         updates=summary.get("updates"),
         commit=commit,
         commit_note=note,
-        cpu=str(notes.get("cpu") or ""),
+        cpu=str(notes.get("cpu") or _machine(summary)),
         episodes=episodes,
         episodes_source=source,
         setting=_setting(cfg),
