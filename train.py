@@ -21,7 +21,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from cbdpi.command_line import check_command_line
-from cbdpi.errors import ConfigError, NonFiniteLossError
+from cbdpi.errors import CheckpointWriteError, ConfigError, NonFiniteLossError
 from cbdpi.run_dir import (
     RunFinished,
     auto_resume_config,
@@ -29,7 +29,7 @@ from cbdpi.run_dir import (
     discard_resume_subdir,
     resume_config,
 )
-from cbdpi.runtime import EXIT_STOPPED
+from cbdpi.runtime import EXIT_STOPPED, EXIT_WRITE_FAILED, requeue_through_submitit
 
 # hydra.run.dir of a resumed run is the run's own directory (conf/config.yaml), and Hydra's
 # bookkeeping of the resume goes to .hydra/resume-<time>, so the original .hydra/ stays intact;
@@ -85,9 +85,14 @@ def main(cfg: DictConfig) -> float:
             discard_resume_subdir(hydra_cfg.runtime.output_dir, hydra_cfg.output_subdir)
         print(f"cbdpi: error: {err}", file=sys.stderr)
         sys.exit(2)
+    except CheckpointWriteError as err:  # the disk is full: the checkpoints before are intact
+        print(f"cbdpi: error: {err}", file=sys.stderr)
+        sys.exit(EXIT_WRITE_FAILED)
     except KeyboardInterrupt:
         sys.exit(130)
     if summary["interrupted"]:
+        if cfg.resume == "auto":  # a requeued job continues from the checkpoint just saved
+            requeue_through_submitit(summary["stopped_by"])
         sys.exit(EXIT_STOPPED)
     return summary["objective"]  # what a Hydra sweeper optimises (cbdpi.run_dir.evaluation_objective)
 

@@ -33,7 +33,7 @@ from torchrl.envs import (
 )
 from torchrl.envs.libs.gym import GymEnv, GymWrapper
 from torchrl.envs.utils import ExplorationType
-from torchrl.record.loggers import get_logger
+from torchrl.record.loggers import TensorboardLogger, get_logger
 
 from cbdpi.algo.actor import DiscriminatorActor, DiscriminatorNetwork, VAEActor
 from cbdpi.algo.box import ActionBox
@@ -340,13 +340,34 @@ def make_replay_buffer(
     return TensorDictReplayBuffer(storage=storage)
 
 
-def make_logger(cfg, log_dir: str, wandb_id: str | None = None):
+class ResumedTensorboardLogger(TensorboardLogger):
+    """TorchRL's TensorBoard logger with ``SummaryWriter``'s ``purge_step``: TensorBoard then hides
+    the events of the run's earlier event files at that step and after, which a stopped run wrote
+    after the checkpoint a resumed run continues from."""
+
+    def __init__(self, exp_name: str, log_dir: str, purge_step: int):
+        self.purge_step = purge_step  # before the base class creates the writer
+        super().__init__(exp_name=exp_name, log_dir=log_dir)
+
+    def _create_experiment(self):
+        from torch.utils.tensorboard import SummaryWriter
+
+        return SummaryWriter(log_dir=os.path.join(self.log_dir, self.exp_name), purge_step=self.purge_step)
+
+
+def make_logger(cfg, log_dir: str, wandb_id: str | None = None, resume_frames: int | None = None):
     """A TorchRL logger under the run directory; wandb runs offline unless ``logger.wandb.mode``.
 
-    ``wandb_id``: the id of the wandb run a resumed run continues."""
+    ``wandb_id``, ``resume_frames``: the wandb run a resumed run continues and the frame of the
+    checkpoint it continues from. Each step is then logged once: what the stopped run logged after
+    that frame is dropped (CSV: ``cbdpi.checkpoint.rewind_csv_logs``), hidden by TensorBoard
+    (``purge_step``) or rewound by wandb (``resume_from``: its history keeps the steps up to that
+    frame; wandb's step is the frame, ``cbdpi.hooks.Logging``)."""
     backend = cfg.logger.backend
     if backend == "none":
         return None
+    if backend == "tensorboard" and resume_frames is not None:
+        return ResumedTensorboardLogger(cfg.logger.exp_name, log_dir, purge_step=resume_frames + 1)
     kwargs = {}
     if backend == "wandb":
         wb = cfg.logger.wandb
@@ -357,6 +378,8 @@ def make_logger(cfg, log_dir: str, wandb_id: str | None = None):
             "group": wb.group,  # train.py sets it to the sweep's directory for multirun jobs
             "config": OmegaConf.to_container(cfg, resolve=True),
         }
-        if wandb_id is not None:
+        if wandb_id is not None and resume_frames is not None:
+            kwargs["wandb_kwargs"].update(id=wandb_id, resume=None, resume_from=f"{wandb_id}?_step={resume_frames}")
+        elif wandb_id is not None:
             kwargs["wandb_kwargs"].update(id=wandb_id, resume="allow")
     return get_logger(backend, logger_name=log_dir, experiment_name=cfg.logger.exp_name, **kwargs)

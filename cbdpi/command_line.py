@@ -96,6 +96,7 @@ def compose_checked(compose, config_name: str, overrides: list[str]) -> DictConf
         # bool. (A sweep, where no sweep is run, is Hydra's to refuse: compose says so.)
         if without_none(schema_type(setting)) is bool and not isinstance(value, bool | Sweep):
             raise ConfigError(f"{setting}={value!r}: must be true or false")
+    _check_group_choices(given)
     try:
         return compose(config_name, overrides=overrides)
     except (HydraException, OmegaConfBaseException) as err:
@@ -103,6 +104,20 @@ def compose_checked(compose, config_name: str, overrides: list[str]) -> DictConf
         if isinstance(cause, OmegaConfBaseException):
             raise ConfigError(omegaconf_error_message(cause, given)) from None
         raise
+
+
+def _check_group_choices(given: dict) -> None:
+    """A config group (``env``, ``algo``) takes the name of one of its files: Hydra stops with a
+    ValueError on a number (``algo=-1``)."""
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.override_parser.types import Sweep
+
+    loader = GlobalHydra.instance().config_loader()
+    groups = set(loader.list_groups(""))
+    for setting, value in given.items():
+        if setting in groups and not isinstance(value, str | list | Sweep):
+            options = ", ".join(loader.get_group_options(setting))
+            raise ConfigError(f"{setting}={value!r}: must be one of {options} (conf/{setting}/)")
 
 
 def _check_job(compose, config_name: str, overrides: list[str], single_run: bool = True) -> None:

@@ -106,6 +106,7 @@ class EvalConfig:
 @dataclass
 class CheckpointConfig:
     interval: int = MISSING
+    keep: int = MISSING
 
 
 @dataclass
@@ -214,6 +215,16 @@ def typed_config(cfg: Mapping) -> DictConfig:
     try:
         return OmegaConf.merge(OmegaConf.structured(Config), cfg)
     except OmegaConfBaseException as err:
+        if err.full_key or err.key:
+            raise ConfigError(omegaconf_error_message(err)) from None
+        # a section given a value that is not a mapping (sac=[]): OmegaConf names no key, each
+        # setting merged alone finds it
+        for key, value in cfg.items():
+            try:
+                OmegaConf.merge(OmegaConf.structured(Config), {key: value})
+            except OmegaConfBaseException as alone:
+                reason = (alone.msg or str(alone)).strip().splitlines()[0]
+                raise ConfigError(f"{key}={value!r}: {reason}") from None
         raise ConfigError(omegaconf_error_message(err)) from None
 
 
@@ -273,6 +284,12 @@ def _validate(cfg: Mapping) -> None:
         "checkpoint.interval",
         "must be >= 0 (0: only at the end)",
         cfg.checkpoint.interval,
+    )
+    require(
+        cfg.checkpoint.keep >= 1,
+        "checkpoint.keep",
+        "must be >= 1 (the newest checkpoint and the ones kept to fall back on)",
+        cfg.checkpoint.keep,
     )
     require(cfg.logger.log_interval >= 1, "logger.log_interval", "must be >= 1", cfg.logger.log_interval)
     require(cfg.eval.interval >= 0, "eval.interval", "must be >= 0 (0 disables evaluation)", cfg.eval.interval)

@@ -9,6 +9,11 @@ class NonFiniteLossError(RuntimeError):
     """A loss or a parameter became NaN or infinite: training stops rather than continue on garbage."""
 
 
+class CheckpointWriteError(RuntimeError):
+    """The disk refused a checkpoint (full, a file-size limit): the run stops, and the checkpoints
+    written before are intact (train.py exits with ``cbdpi.runtime.EXIT_WRITE_FAILED``)."""
+
+
 def first_line(err: BaseException) -> str:
     """An exception's message cut to one line (its type's name when it has none), for an error
     line that names the setting at fault."""

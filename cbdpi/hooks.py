@@ -17,11 +17,13 @@ import json
 import logging
 import math
 import os
+import signal
 import time
 
 import numpy as np
 import torch
 from torch.utils._pytree import tree_map
+from torchrl.record.loggers.wandb import WandbLogger
 from tqdm import tqdm
 
 from cbdpi.checkpoint import save_checkpoint
@@ -137,11 +139,16 @@ class Logging(Hook):
 
     def __init__(self, logger):
         self.logger = logger
+        # wandb's own step is the frame, as the other backends' is: a resumed run rewinds to it.
+        # Not committed: the scalars of one frame (a batch's, the end's) make one row, which wandb
+        # writes when a later frame is logged or the run finishes.
+        wandb = isinstance(logger, WandbLogger)
+        self.step_options = {"commit": False, "override_global_step": True} if wandb else {}
 
     def after_batch(self, run, metrics: dict) -> None:
         if self.logger is not None:
             for key, value in metrics.items():
-                self.logger.log_scalar(key, value, step=run.counters.frames)
+                self.logger.log_scalar(key, value, step=run.counters.frames, **self.step_options)
 
     at_end = after_batch
 
@@ -153,11 +160,11 @@ class Logging(Hook):
 
 class Checkpoints(Hook):
     """A checkpoint every ``interval`` frames (0: only at the end), and at the end unless the run
-    was saved at that frame with every evaluation it made; ``save`` also keeps the guard's last
-    good state after a NaN."""
+    was saved at that frame with every evaluation it made, keeping the ``keep`` newest; ``save``
+    also keeps the guard's last good state after a NaN."""
 
-    def __init__(self, interval: int):
-        self.interval = interval
+    def __init__(self, interval: int, keep: int = 2):
+        self.interval, self.keep = interval, keep
         self.saved_at: int | None = None  # the frame of the newest checkpoint this process wrote
         self.saved_evaluations = 0  # how many evaluations it holds
 
@@ -172,7 +179,7 @@ class Checkpoints(Hook):
             "progress": counters.state_dict(),
             "env": env_state(run.env),
         }
-        return save_checkpoint(run.run_dir, state, run.replay_buffer)
+        return save_checkpoint(run.run_dir, state, run.replay_buffer, self.keep)
 
     def after_batch(self, run, metrics: dict) -> None:
         if due(run.counters.frames, run.batch_frames, self.interval):
@@ -257,6 +264,7 @@ class Summary(Hook):
         self.written = {
             "eval_returns": counters.eval_returns,
             "interrupted": run.interrupted,
+            "stopped_by": signal.Signals(run.stop.signal).name if run.interrupted else None,
             "frames": counters.frames,
             "updates": run.updater.num_updates,
             "seconds": counters.seconds,

@@ -32,7 +32,7 @@ from cbdpi.builders import (
 from cbdpi.checkpoint import restore_learning, rewind_csv_logs, rng_state, set_rng_state
 from cbdpi.counters import RunCounters, TrainingClock, learning_begun
 from cbdpi.env_state import restore_collector_env
-from cbdpi.errors import NonFiniteLossError
+from cbdpi.errors import CheckpointWriteError, NonFiniteLossError
 from cbdpi.hooks import Checkpoints, Evaluation, Logging, NonFiniteGuard, Progress, Summary, TrainScalars
 from cbdpi.run_dir import finished_error, run_lock
 from cbdpi.runtime import EXIT_STOPPED, StopRequest, code_version
@@ -78,7 +78,7 @@ class Run:
             # to the checkpoint, are the record, and this process's end writes the next summary
             with contextlib.suppress(FileNotFoundError):
                 os.remove(os.path.join(run_dir, "summary.json"))
-        logger = make_logger(cfg, run_dir, self.counters.wandb_id)
+        logger = make_logger(cfg, run_dir, self.counters.wandb_id, saved["frames"] if saved is not None else None)
         if cfg.logger.backend == "wandb":
             self.counters.wandb_id = logger.experiment.id
         if saved is not None:
@@ -87,7 +87,7 @@ class Run:
         compiled = bool(getattr(self.loss, "compiled", getattr(self.updater, "compiled", False)))
         self.clock = TrainingClock(self.counters.frames, self.counters.seconds)
         self.batch_frames, self.update_metrics, self.interrupted = cfg.collector.frames_per_batch, {}, False
-        self.guard, self.checkpoints = NonFiniteGuard(), Checkpoints(cfg.checkpoint.interval)
+        self.guard, self.checkpoints = NonFiniteGuard(), Checkpoints(cfg.checkpoint.interval, cfg.checkpoint.keep)
         self.logging, self.summary = Logging(logger), Summary()
         self.progress = Progress(cfg.collector.total_frames, self.counters.frames, cfg.logger.log_interval, compiled)
         self.hooks = [
@@ -169,6 +169,9 @@ class Run:
         except KeyboardInterrupt:  # a second signal: stop now, mid-update, keeping the last checkpoint
             self._stopped_without_checkpoint("without a new checkpoint; the last one is kept")
             raise
+        except CheckpointWriteError as err:
+            self.close()
+            raise self._write_failed(err) from None
         except NonFiniteLossError as err:
             # the state from before the update that produced the NaN/inf, so nothing good is lost
             folder = self.checkpoints.save(self, self.guard.last_good)
@@ -186,6 +189,14 @@ class Run:
             self.collector.shutdown()
         return self.finish()
 
+    def _continue_with(self) -> str:
+        return "the same command" if self.cfg.resume == "auto" else f"python train.py resume={self.run_dir}"
+
+    def _write_failed(self, err: CheckpointWriteError) -> CheckpointWriteError:
+        return CheckpointWriteError(
+            f"{err}; make room (or raise the file-size limit), then continue with: {self._continue_with()}"
+        )
+
     def _stopped_without_checkpoint(self, how: str) -> None:
         print(f"cbdpi: stopped at frame {self.counters.frames} {how}", file=sys.stderr)
         self.close()
@@ -194,12 +205,16 @@ class Run:
         """The hooks' ends (a final evaluation and checkpoint, each unless just done, then
         ``summary.json``); the summary."""
         metrics = {}
-        for hook in self.hooks:
-            hook.at_end(self, metrics)
+        try:
+            for hook in self.hooks:
+                hook.at_end(self, metrics)
+        except CheckpointWriteError as err:
+            self.close()
+            raise self._write_failed(err) from None
         counters, summary = self.counters, self.summary.written
         self.close()
         if self.interrupted:
-            how = "the same command" if self.cfg.resume == "auto" else f"python train.py resume={self.run_dir}"
+            how = self._continue_with()
             name = signal.Signals(self.stop.signal).name
             log.info(
                 "stopped by %s at frame %d with a checkpoint (exit status %d); continue with: %s",

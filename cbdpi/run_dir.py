@@ -31,6 +31,15 @@ LATEST = "LATEST"  # the file naming the newest complete checkpoint (cbdpi.check
 LOCK_FILE = "run.lock"  # held (flock) by the process training the run; holds its pid
 
 
+def generation_key(name: str) -> tuple[int, int] | None:
+    """The order of a checkpoint folder's name among a run's generations, ``(frames, copy)``
+    (``000000040_1``: a second checkpoint at frame 40), or None where ``name`` is not one."""
+    frames, _, copy = name.partition("_")
+    if len(frames) != 9 or not frames.isdigit() or not (copy == "" or copy.isdigit()):
+        return None
+    return int(frames), int(copy or 0)
+
+
 def latest_checkpoint(run_dir: str) -> str | None:
     """The folder of the newest complete checkpoint of a run, or None."""
     pointer = os.path.join(run_dir, CHECKPOINT_DIR, LATEST)
@@ -131,8 +140,8 @@ def checkpoint_frames(run_dir: str) -> int | None:
     folder = latest_checkpoint(run_dir)
     if folder is None:
         return None
-    frames = os.path.basename(folder).split("_")[0]
-    return int(frames) if frames.isdigit() else None
+    key = generation_key(os.path.basename(folder))
+    return key[0] if key is not None else None
 
 
 def check_resumable(run_dir: str, total_frames: int) -> None:
@@ -186,6 +195,7 @@ RESUME_OVERRIDES = (
     "compile",
     "device",
     "checkpoint.interval",
+    "checkpoint.keep",
     "eval.interval",
     "eval.episodes",
 )

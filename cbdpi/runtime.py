@@ -12,6 +12,9 @@ import threading
 # sysexits.h ("temporary failure, try again": resume it). 0 means finished, 2 a configuration
 # error, 130 stopped at once by a second signal without a new checkpoint.
 EXIT_STOPPED = 75
+# Exit status of a run whose checkpoint the disk refused (full, a file-size limit): EX_IOERR of
+# sysexits.h. The checkpoints written before are intact; resume once there is room.
+EXIT_WRITE_FAILED = 74
 
 
 class StopRequest:
@@ -40,6 +43,24 @@ class StopRequest:
     def __exit__(self, *exc):
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
+
+
+def requeue_through_submitit(stopped_by: str | None) -> None:
+    """Under submitit, hand a stop by its preemption signal (USR2: what SLURM sends ahead of a time
+    limit or a preemption, ``--signal=USR2@<signal_delay_s>``) to submitit's own handler, once the
+    run has saved its checkpoint: submitit asks the launcher for the job to resubmit
+    (hydra-submitit-launcher's ``checkpoint``: the same job, with its overrides), requeues it
+    (``scontrol requeue``; the local executor restarts it) and exits. The requeued job must
+    continue from the checkpoint, so train.py calls this for ``resume=auto`` jobs only. Returns
+    where no submitit handler is installed (not a submitit job, or another signal)."""
+    try:
+        from submitit.core.job_environment import JobEnvironment, SignalHandler
+    except ImportError:
+        return
+    preempt = JobEnvironment._usr_sig()
+    handler = signal.getsignal(preempt)  # StopRequest has put submitit's back
+    if stopped_by == preempt.name and isinstance(getattr(handler, "__self__", None), SignalHandler):
+        handler(preempt, None)  # exits the process (requeued), or raises UncompletedJobError for submitit
 
 
 def code_version() -> str | None:

@@ -91,6 +91,7 @@ eval:
 
 checkpoint:
   interval: 50_000       # frames between checkpoints (0: only at the end and on SIGINT/SIGTERM)
+  keep: 2                # checkpoints kept: a newest one that fails its digest falls back to the one before
 
 hydra:
   callbacks:

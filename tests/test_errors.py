@@ -60,6 +60,7 @@ BAD_CONFIGS = [
     ),
     ("env.constructor=torchrl.envs.NoSuchEnv", "env.constructor='torchrl.envs.NoSuchEnv': cannot import it"),
     ("env.new_world_per_episode=sometimes", "env.new_world_per_episode='sometimes': must be auto, true or false"),
+    ("checkpoint.keep=0", "checkpoint.keep=0: must be >= 1 (the newest checkpoint and the ones kept to fall back on)"),
 ]
 if not torch.cuda.is_available():
     BAD_CONFIGS.append(("device=cuda", "device='cuda': CUDA is not available on this machine (use device=cpu or auto)"))
@@ -81,6 +82,7 @@ TYPE_ERRORS = [
     ("algo=tqc tqc.num_quantiles=many", "tqc.num_quantiles='many': must be an integer"),
     ("algo=crossq crossq.renorm_warmup=1.5", "crossq.renorm_warmup=1.5: must be an integer"),
     ("loss.nosuch=1", "loss.nosuch=1: no such setting"),
+    ("algo=5", "algo=5: must be one of cbdpi, crossq, sac, sac_zoo, td3, tqc (conf/algo/)"),
     ("collector.total_frames=${nope}", "collector.total_frames='${nope}': Interpolation key 'nope' not found"),
 ]
 

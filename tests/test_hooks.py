@@ -118,7 +118,9 @@ def test_evaluation_on_its_interval_and_at_the_end_unless_just_done(monkeypatch)
 
 def test_checkpoints_on_their_interval_and_once_at_the_end(monkeypatch):
     saved = []
-    monkeypatch.setattr("cbdpi.hooks.save_checkpoint", lambda run_dir, state, buffer: saved.append(state["frames"]))
+    monkeypatch.setattr(
+        "cbdpi.hooks.save_checkpoint", lambda run_dir, state, buffer, keep: saved.append(state["frames"])
+    )
     monkeypatch.setattr("cbdpi.hooks.env_state", lambda env: {})
     run, checkpoints = stand_in_run(), Checkpoints(interval=4)
     run.run_dir, run.env, run.replay_buffer, run.learning_state = None, None, None, dict

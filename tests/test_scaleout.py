@@ -2,6 +2,10 @@
 TorchRL env families (DeepMind Control), devices."""
 
 import json
+import os
+import signal
+import subprocess
+import time
 
 import pytest
 import torch
@@ -11,8 +15,9 @@ from cbdpi.builders import make_env, resolve_device
 from cbdpi.env_state import env_state, restore_env
 from cbdpi.errors import ConfigError
 from cbdpi.run import train
+from cbdpi.run_dir import latest_checkpoint, running_pid
 from conftest import TINY as TINY_RUN
-from conftest import compose_config, run_train
+from conftest import compose_config, run_train, train_command, train_env
 
 pytestmark = pytest.mark.slow  # launchers, collector processes, batched envs
 
@@ -140,3 +145,57 @@ def test_an_update_and_acting_create_every_tensor_on_the_agents_device(algo):
         action = agent.actor(observations)["action"]
     assert all(v.device.type == "cpu" for v in metrics.values())
     assert action.device.type == "cpu" and action.shape == (5, 1)
+
+
+def test_preempted_submitit_jobs_continue_from_their_checkpoints(tmp_path):
+    """A sweep through submitit's local executor (its own processes and requeue protocol): job 1
+    gets USR2, what SLURM sends ahead of a time limit or on preemption, and is requeued by submitit
+    and continues by itself; job 0 gets SIGTERM (a kill without requeue) and stops with a
+    checkpoint; the same command again continues it."""
+    sweep = tmp_path / "sweep"
+    command = train_command(
+        "-m",
+        "hydra/launcher=submitit_local",
+        "env=Pendulum-v1",
+        *TINY,
+        "collector.total_frames=200",
+        "checkpoint.interval=40",
+        "seed=0,1",
+        "resume=auto",
+        f"hydra.sweep.dir={sweep}",
+    )
+    jobs = {sweep / "0": signal.SIGTERM, sweep / "1": signal.SIGUSR2}
+    process = subprocess.Popen(
+        command, cwd=tmp_path, env=train_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
+    deadline = time.monotonic() + 300
+    while jobs:
+        assert process.poll() is None and time.monotonic() < deadline, process.stderr.read().decode()[-3000:]
+        for job, stop in list(jobs.items()):
+            pid = running_pid(str(job))
+            if pid and latest_checkpoint(str(job)) is not None:
+                os.kill(pid, stop)
+                del jobs[job]
+        time.sleep(0.02)
+    _, stderr = process.communicate(timeout=300)
+    assert process.returncode != 0  # job 0 stopped without a result
+
+    def summary(job):
+        path = job / "summary.json"
+        return json.loads(path.read_text()) if path.is_file() else {}
+
+    def running(job):
+        return running_pid(str(job)) is not None
+
+    # the requeued job 1 runs on after the sweep command ended
+    while running(sweep / "0") or running(sweep / "1") or summary(sweep / "1").get("frames") != 200:
+        assert time.monotonic() < deadline
+        time.sleep(0.2)
+    assert summary(sweep / "0")["stopped_by"] == "SIGTERM" and summary(sweep / "0")["frames"] < 200
+    assert not summary(sweep / "1")["interrupted"] and any((sweep / "1" / ".hydra").glob("resume-*"))
+
+    again = subprocess.run(command, cwd=tmp_path, env=train_env(), capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert summary(sweep / "0")["frames"] == 200 and not summary(sweep / "0")["interrupted"]
+    assert any((sweep / "0" / ".hydra").glob("resume-*"))  # continued, not started over
+    assert summary(sweep / "1")["frames"] == 200

@@ -10,5 +10,8 @@ tasks_per_node: 1
 mem_gb: 32
 nodes: 1
 partition: null
-# Ahead of the time limit SLURM sends USR2 (SIGTERM at it): train.py saves a checkpoint and exits 75;
-# continue the job with `python train.py resume=<its run dir>` (its folder under the sweep directory).
+signal_delay_s: 120      # SLURM sends USR2 this long before the time limit: time to finish a step and checkpoint
+max_num_timeout: 3       # submitit requeues a job that reached its time limit at most this often
+# On USR2 (the time limit is near, or a preemption) train.py saves a checkpoint; with resume=auto it then
+# hands the signal to submitit, which requeues the job, and the requeued job continues from the checkpoint.
+# Without resume=auto the job exits 75: continue it with `python train.py resume=<its run dir>`.
