@@ -58,11 +58,11 @@ BUFFER_STATE = "replay_buffer"  # its key in state.pt
 DIGEST_FILE = "SHA256SUMS"
 
 # What state.pt may hold beyond what torch's weights_only unpickler allows by itself: numpy arrays
-# (numpy's RNG state, a dm_control task's RandomState). Arrays are rebuilt from their dtype and
+# (numpy's RNG state, a dm_control task's RandomState). An array is rebuilt from its dtype and
 # bytes; none of these calls anything else.
 _numpy_core = getattr(np, "_core", None) or np.core
-SAFE_GLOBALS = [_numpy_core.multiarray._reconstruct, np.ndarray, np.dtype, *vars(np.dtypes).values()]
-SAFE_GLOBALS = [g for g in SAFE_GLOBALS if callable(g)]
+_DTYPES = [t for t in vars(np.dtypes).values() if isinstance(t, type) and issubclass(t, np.dtype)]
+SAFE_GLOBALS = [_numpy_core.multiarray._reconstruct, np.ndarray, np.dtype, *_DTYPES]
 
 
 def rng_state() -> dict:

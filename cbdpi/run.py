@@ -34,7 +34,7 @@ from cbdpi.counters import RunCounters, TrainingClock, learning_begun
 from cbdpi.env_state import restore_collector_env
 from cbdpi.errors import CheckpointWriteError, NonFiniteLossError
 from cbdpi.hooks import Checkpoints, Evaluation, Logging, NonFiniteGuard, Progress, Summary, TrainScalars
-from cbdpi.run_dir import finished_error, run_lock
+from cbdpi.run_dir import finished_error, latest_checkpoint, run_lock
 from cbdpi.runtime import EXIT_STOPPED, StopRequest, code_version
 
 log = logging.getLogger("cbdpi")
@@ -193,9 +193,10 @@ class Run:
         return "the same command" if self.cfg.resume == "auto" else f"python train.py resume={self.run_dir}"
 
     def _write_failed(self, err: CheckpointWriteError) -> CheckpointWriteError:
-        return CheckpointWriteError(
-            f"{err}; make room (or raise the file-size limit), then continue with: {self._continue_with()}"
-        )
+        then = "then continue with: " + self._continue_with()
+        if latest_checkpoint(self.run_dir) is None:  # nothing to continue from
+            then = "then run the same command again"
+        return CheckpointWriteError(f"{err}; make room (or raise the file-size limit), {then}")
 
     def _stopped_without_checkpoint(self, how: str) -> None:
         print(f"cbdpi: stopped at frame {self.counters.frames} {how}", file=sys.stderr)

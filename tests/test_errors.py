@@ -181,8 +181,8 @@ def test_a_rejected_resume_leaves_the_run_as_it_was(tmp_path):
     result = run_train([f"resume={run_dir}"], tmp_path, timeout=180)  # finished: found before Hydra starts
     assert result.returncode == 2 and "this run already finished" in result.stderr.strip().splitlines()[-1]
     assert sorted(os.walk(run_dir)) == before
-    state = Path(latest_checkpoint(str(run_dir))) / "state.pt"
-    state.write_bytes(state.read_bytes()[:100])  # unreadable: found while building, after Hydra started
+    for state in (run_dir / CHECKPOINT_DIR).glob("*/state.pt"):  # every generation: none to fall back on
+        state.write_bytes(state.read_bytes()[:100])  # unreadable: found while building, after Hydra started
     before = sorted(os.walk(run_dir))
     result = run_train([f"resume={run_dir}", "collector.total_frames=100"], tmp_path, timeout=180)
     assert result.returncode == 2 and "is unreadable" in result.stderr.strip().splitlines()[-1]
@@ -233,8 +233,8 @@ def test_resume_errors(tmp_path, monkeypatch):
     with pytest.raises(ConfigError, match=r"this run already finished \(60 of 60 frames\); pass collector"):
         train(OmegaConf.merge(saved, {"collector": {"total_frames": 60}}), str(run_dir), resume=True)
 
-    state = Path(latest_checkpoint(str(run_dir))) / "state.pt"
-    state.write_bytes(state.read_bytes()[:100])  # a truncated write
+    for state in (run_dir / CHECKPOINT_DIR).glob("*/state.pt"):  # every generation: none to fall back on
+        state.write_bytes(state.read_bytes()[:100])  # a truncated write
     with pytest.raises(ConfigError, match=r"the checkpoint .* is unreadable \("):
         train(saved, str(run_dir), resume=True)
     (run_dir / CHECKPOINT_DIR / LATEST).unlink()

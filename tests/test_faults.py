@@ -218,18 +218,19 @@ def test_a_file_size_limit_stops_train_py_with_one_line_and_its_exit_status(tmp_
 
 
 def _stopped_after_its_checkpoint(run_dir: Path, overrides: list[str]) -> None:
-    """A run trained to 60 frames whose newest checkpoint is at 40, as one killed after it logged
-    frames 41-60 and before it saved them; then resumed."""
-    train(compose_config([*overrides, "collector.total_frames=60"]), str(run_dir))
-    root = run_dir / CHECKPOINT_DIR
-    for folder in root.iterdir():
-        if folder.is_dir() and not folder.name.startswith("000000040"):
-            shutil.rmtree(folder)
-    (root / LATEST).write_text(max(p.name for p in root.iterdir() if p.is_dir()) + "\n")
-    train(compose_config([*overrides, "collector.total_frames=60"]), str(run_dir), resume=True)
+    """A run whose logs reach frame 60 and whose checkpoint is at 40, as one killed after it
+    logged frames 41-60 and before it saved them; then resumed to 60."""
+    train(compose_config([*overrides, "collector.total_frames=40"]), str(run_dir))
+    at_40 = run_dir.parent / "checkpoints at 40"
+    shutil.copytree(run_dir / CHECKPOINT_DIR, at_40)
+    longer = compose_config([*overrides, "collector.total_frames=60"])
+    train(longer, str(run_dir), resume=True)
+    shutil.rmtree(run_dir / CHECKPOINT_DIR)
+    shutil.copytree(at_40, run_dir / CHECKPOINT_DIR)
+    train(longer, str(run_dir), resume=True)
 
 
-LOGGED = ["env=Pendulum-v1", *TINY, "checkpoint.interval=40", "eval.interval=20", "checkpoint.keep=3"]
+LOGGED = ["env=Pendulum-v1", *TINY, "checkpoint.interval=0", "eval.interval=20"]
 
 
 @pytest.mark.slow
@@ -240,7 +241,7 @@ def test_a_resumed_tensorboard_run_shows_each_step_once(tmp_path):
     _stopped_after_its_checkpoint(run_dir, [*LOGGED, "logger.backend=tensorboard"])
     events = EventAccumulator(str(run_dir / "cbdpi_Pendulum-v1"))
     events.Reload()
-    assert len(list((run_dir / "cbdpi_Pendulum-v1").glob("events.out.tfevents.*"))) == 2
+    assert len(list((run_dir / "cbdpi_Pendulum-v1").glob("events.out.tfevents.*"))) == 3
     steps = [event.step for event in events.Scalars("eval/return")]
     assert steps == [20, 40, 60]
     for tag in events.Tags()["scalars"]:
@@ -274,22 +275,22 @@ def test_a_resumed_wandb_run_logs_each_step_once(tmp_path, monkeypatch):
     run_dir = tmp_path / "run"
     _stopped_after_its_checkpoint(run_dir, [*LOGGED, "logger.backend=wandb"])
     files = sorted((run_dir / "wandb").glob("offline-run-*/run-*.wandb"))
-    assert len(files) == 2 and files[0].name == files[1].name  # one wandb run, two processes
-    # what wandb keeps of them when synced: the first up to the second's branch point (resume_from), then the second
-    history, branch = [], None
+    assert len(files) == 3 and len({path.name for path in files}) == 1  # one wandb run, three processes
+    # what wandb keeps of them when synced: each process's rows after the rewind to its branch point
+    # (resume_from) of the history before it
+    history, branches = [], []
     for path in files:
-        rows, start = [], None
+        rows = []
         for record in _wandb_records(path):
             if record.WhichOneof("record_type") == "run" and record.run.HasField("branch_point"):
-                start = record.run.branch_point.value
+                branches.append(record.run.branch_point.value)
+                history = [row for row in history if row["_step"] <= record.run.branch_point.value]
             if record.WhichOneof("record_type") == "history":
                 rows.append(
                     {item.key or "/".join(item.nested_key): json.loads(item.value_json) for item in record.history.item}
                 )
-        if start is not None:
-            history, branch = [row for row in history if row["_step"] <= start], start
         history += rows
-    assert branch == 40
+    assert branches == [40, 40]
     evaluated = [row["_step"] for row in history if "eval/return" in row]
     steps = [row["_step"] for row in history]
     assert evaluated == [20, 40, 60] and steps == sorted(set(steps))

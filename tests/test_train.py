@@ -29,8 +29,9 @@ def test_bipedal_walker_csv_run_end_to_end(tmp_path):
     logged = ("train/loss_critic", "train/loss_actor", "train/loss_vae", "eval/return", "eval/ended_early")
     for name in (*logged, "eval/episode_length", "perf/env_steps_per_s"):
         assert (scalars / f"{name}.csv").stat().st_size > 0, name
-    assert latest_checkpoint(str(run_dir)).endswith("000000060")  # the final one; older ones removed
-    assert sorted(os.listdir(run_dir / "checkpoints")) == ["000000060", "LATEST"]
+    assert latest_checkpoint(str(run_dir)).endswith("000000060")  # the final one
+    # checkpoint.keep=2: the one before it stays to fall back on, the older ones are removed
+    assert sorted(os.listdir(run_dir / "checkpoints")) == ["000000040", "000000060", "LATEST"]
     assert "critics: 2" in (run_dir / "config.yaml").read_text()
     # the code that ran it: this checkout's commit, +dirty where tracked files differ from it
     if (ROOT / ".git").exists():
