@@ -6,6 +6,7 @@ train.py calls them before anything is built."""
 import copy
 import re
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from omegaconf import OmegaConf
@@ -86,3 +87,15 @@ def test_any_command_line_value_is_accepted_or_one_line(data):
         check_command_line(["env=Pendulum-v1", f"{setting}={value}"], CONFIG_DIR)
     except ConfigError as err:
         _assert_one_line(err)
+
+
+def test_a_section_given_a_value_that_is_not_a_mapping_is_one_line_naming_it():
+    # found by the property above: OmegaConf's own error names no setting
+    cfg = copy.deepcopy(CONFIGS["cbdpi"])
+    cfg["sac"] = []
+    with pytest.raises(ConfigError, match=r"^sac=\[\]: Cannot merge DictConfig with ListConfig$"):
+        validate_config(cfg)
+    with pytest.raises(
+        ConfigError, match=r"^algo=5: must be one of cbdpi, crossq, sac, sac_zoo, td3, tqc \(conf/algo/\)$"
+    ):
+        check_command_line(["algo=5"], CONFIG_DIR)  # Hydra's own error is a ValueError

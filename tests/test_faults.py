@@ -7,6 +7,7 @@ import builtins
 import errno
 import json
 import os
+import re
 import resource
 import shutil
 import signal
@@ -340,7 +341,9 @@ def _accept_positive_actions_only(actor_network) -> None:
 
 
 @pytest.mark.slow
-def test_collector_processes_act_with_the_learners_weights_after_a_sync(tmp_path):
+def test_collector_processes_act_with_the_learners_current_weights(tmp_path):
+    # On the CPU TorchRL's workers read the learner's parameters from shared memory, so this holds
+    # with or without the sync Run.step makes after every update (a copy on another device needs it).
     cfg = compose_config(
         [*PENDULUM, "collector.num_collectors=2", "collector.frames_per_batch=2", "collector.init_random_frames=0"]
     )
@@ -357,3 +360,16 @@ def test_collector_processes_act_with_the_learners_weights_after_a_sync(tmp_path
         run.close()
     assert (before < 0).any() and (before > 0).any()  # untrained: uniform over [-2, 2]
     assert (after > 0).all()
+
+
+def test_the_fault_table_names_tests_that_exist():
+    table = (ROOT / "docs" / "running.md").read_text().split("## Faults", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in table.splitlines() if line.startswith("| ") and not line.startswith("| fault")]
+    named = [
+        name for row in rows for name in re.findall(r"`((?:test_\w+\.py::)?test_\w+|test_\w+\.py)`", row.split("|")[-2])
+    ]
+    assert len(rows) >= 15 and len(named) >= len(rows)
+    for name in named:
+        file, _, test = name.rpartition("::") if "::" in name else ("test_faults.py", "", name)
+        source = (ROOT / "tests" / (name if name.endswith(".py") else file)).read_text()
+        assert name.endswith(".py") or f"def {test}(" in source, name
