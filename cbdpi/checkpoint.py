@@ -311,12 +311,18 @@ def checkpoint_generations(run_dir: str) -> list[str]:
     return [newest, *(os.path.join(root, entry) for entry in sorted(older, key=generation_key, reverse=True))]
 
 
+def read_state(path: str) -> dict:
+    """A ``state.pt`` as written (the replay buffer's state included), on the CPU; an
+    ``UnpicklingError`` where its pickle would call anything but what ``SAFE_GLOBALS`` allows."""
+    with torch.serialization.safe_globals(SAFE_GLOBALS):
+        return torch.load(path, map_location="cpu", weights_only=True)
+
+
 def _load_folder(folder: str, replay_buffer, setting: str) -> dict:
     verify_digests(folder)
     path = os.path.join(folder, STATE_FILE)
     try:
-        with torch.serialization.safe_globals(SAFE_GLOBALS):
-            state = torch.load(path, map_location="cpu", weights_only=True)
+        state = read_state(path)
     except pickle.UnpicklingError as err:
         calls = re.findall(r"GLOBAL (\S+)", str(err))
         if calls:  # a file that loads only by calling something: refused, not a fallback

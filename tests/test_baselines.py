@@ -12,6 +12,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from cbdpi.baselines.crossq import ReferenceModeCrossQLoss
 from cbdpi.baselines.networks import BatchRenorm
 from cbdpi.builders import make_agent, make_env, make_replay_buffer, make_updater
+from cbdpi.checkpoint import read_state
 from cbdpi.run import train
 from cbdpi.run_dir import latest_checkpoint
 from conftest import compose_config
@@ -206,8 +207,8 @@ def test_checkpoint_and_resume_continue_exactly_as_a_straight_run(tmp_path, algo
     straight_evals = dict(map(tuple, whole["eval_returns"]))
     resumed_evals = dict(map(tuple, resumed["eval_returns"]))
     assert {k: v for k, v in resumed_evals.items() if k != 150} == straight_evals
-    a = torch.load(Path(latest_checkpoint(str(straight))) / "state.pt", weights_only=False)
-    b = torch.load(Path(latest_checkpoint(str(stopped))) / "state.pt", weights_only=False)
+    a = read_state(Path(latest_checkpoint(str(straight))) / "state.pt")
+    b = read_state(Path(latest_checkpoint(str(stopped))) / "state.pt")
     assert a["frames"] == b["frames"] == 300
     for key in a["loss"]:
         assert torch.equal(a["loss"][key], b["loss"][key]), key

@@ -8,6 +8,7 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.envs import GymEnv, Transform, TransformedEnv
 
+from cbdpi.checkpoint import read_state
 from cbdpi.command_line import check_command_line, compose_checked
 from cbdpi.config import ALGOS, validate_config
 from cbdpi.errors import ConfigError, NonFiniteLossError
@@ -268,7 +269,7 @@ def test_nan_stops_the_run_naming_the_term_and_saves_the_last_good_state(tmp_pat
         NonFiniteLossError, match=r"^loss_critic became nan during update \d+: .*the last good state"
     ) as e:
         train(cfg, str(tmp_path))
-    state = torch.load(Path(latest_checkpoint(str(tmp_path))) / "state.pt", weights_only=False)
+    state = read_state(Path(latest_checkpoint(str(tmp_path))) / "state.pt")
     assert state["updater"]["num_updates"] >= 1  # it learned before it broke, and kept that
     assert all(torch.isfinite(v).all() for v in state["loss"].values() if v.is_floating_point())
     assert f"update {state['updater']['num_updates'] + 1}" in str(e.value)

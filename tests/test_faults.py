@@ -134,8 +134,9 @@ def test_a_checkpoint_that_would_run_code_is_refused(tmp_path, capsys):
 
 
 def test_no_code_that_loads_run_files_unpickles_code():
-    sources = [*ROOT.glob("cbdpi/**/*.py"), *ROOT.glob("benchmarks/*.py"), ROOT / "train.py"]
-    offenders = [str(p.relative_to(ROOT)) for p in sources if "weights_only=False" in p.read_text()]
+    sources = [*ROOT.glob("cbdpi/**/*.py"), *ROOT.glob("benchmarks/*.py"), *ROOT.glob("tests/*.py"), ROOT / "train.py"]
+    unsafe = "weights_only=" + "False"  # spelled apart: this file names it without using it
+    offenders = [str(p.relative_to(ROOT)) for p in sources if unsafe in p.read_text()]
     assert offenders == []
 
 

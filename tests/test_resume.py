@@ -11,7 +11,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from cbdpi.checkpoint import rewind_csv_logs, save_checkpoint
+from cbdpi.checkpoint import read_state, rewind_csv_logs, save_checkpoint
 from cbdpi.env_state import EpisodeReplay
 from cbdpi.run import train
 from cbdpi.run_dir import latest_checkpoint
@@ -59,7 +59,7 @@ def _logs(run_dir: Path) -> dict:
 
 
 def _final_state(run_dir: Path) -> dict:
-    return torch.load(Path(latest_checkpoint(str(run_dir))) / "state.pt", weights_only=False)
+    return read_state(Path(latest_checkpoint(str(run_dir))) / "state.pt")
 
 
 def _assert_same_learning_state(a: dict, b: dict):
@@ -172,7 +172,7 @@ def test_resume_with_a_memory_mapped_buffer(tmp_path):
     longer = compose_config([*overrides, "collector.total_frames=250"])
     train(cfg, str(tmp_path))
     assert (tmp_path / "replay_buffer").is_dir()  # the live buffer is on disk under the run
-    state = torch.load(Path(latest_checkpoint(str(tmp_path))) / "state.pt", weights_only=False)
+    state = read_state(Path(latest_checkpoint(str(tmp_path))) / "state.pt")
     summary = train(longer, str(tmp_path), resume=True)
     assert state["frames"] == 150 and summary["frames"] == 250
     assert summary["updates"] == state["updater"]["num_updates"] + 100
