@@ -260,17 +260,36 @@ class UnusableCheckpoint(Exception):
     digest, or unreadable."""
 
 
-def load_checkpoint(run_dir: str, replay_buffer=None, setting: str | None = None, retrained: bool = True) -> dict:
+def load_checkpoint(run_dir: str, replay_buffer=None, setting: str | None = None, resuming: bool = False) -> dict:
     """The state of a run's newest usable checkpoint (and its replay buffer loaded into
     ``replay_buffer``). Where the newest is unusable, the newest of the generations before it
     that is, with one warning line naming the file at fault and the frames the older one lacks
-    (``retrained``: which a resumed run trains again). A ``ConfigError`` naming ``setting``
-    (default ``resume=<run_dir>``) where none is usable or one would run code, and ``resume``
-    where there is none."""
-    return _load_usable(run_dir, replay_buffer, setting or f"resume={run_dir!r}", retrained)[1]
+    (``resuming``: which the run trains again; the unusable ones are then set aside, see
+    ``set_aside``). A ``ConfigError`` naming ``setting`` (default ``resume=<run_dir>``) where none
+    is usable or one would run code, and ``resume`` where there is none."""
+    folder, state, unusable = _load_usable(run_dir, replay_buffer, setting or f"resume={run_dir!r}", resuming)
+    if resuming:
+        set_aside(folder, unusable)
+    return state
 
 
-def _load_usable(run_dir: str, replay_buffer, setting: str, retrained: bool) -> tuple[str, dict]:
+def set_aside(folder: str, unusable: list[str]) -> None:
+    """A resumed run continues from ``folder``: ``LATEST`` names it and the ``unusable`` newer
+    checkpoints become ``<name>.unusable``, no longer generations (the next checkpoint removes
+    them), so that they neither take the place of a usable generation nor are tried again."""
+    if not unusable:
+        return
+    for path in unusable:
+        os.replace(path, path + ".unusable")
+    pointer = os.path.join(os.path.dirname(folder), LATEST)
+    with open(pointer + ".tmp", "w") as f:
+        f.write(os.path.basename(folder) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(pointer + ".tmp", pointer)
+
+
+def _load_usable(run_dir: str, replay_buffer, setting: str, resuming: bool) -> tuple[str, dict, list[str]]:
     folders = checkpoint_generations(run_dir)
     if not folders:
         raise no_checkpoint_error(run_dir)
@@ -285,13 +304,13 @@ def _load_usable(run_dir: str, replay_buffer, setting: str, retrained: bool) -> 
             continue
         if failures:
             newest, frames = generation_key(os.path.basename(folders[0]))[0], state["frames"]
-            lost = "will be trained again" if retrained else "are not in it"
+            lost = "will be trained again" if resuming else "are not in it"
             print(
                 f"cbdpi: warning: the checkpoint {folders[0]} is unusable ({'; '.join(failures)}); using the one "
                 f"before it, {folder} (frame {frames}): frames {frames + 1}-{newest} {lost}",
                 file=sys.stderr,
             )
-        return folder, state
+        return folder, state, folders[: folders.index(folder)]
     older = f"; so is every one before it ({'; '.join(failures[1:])})" if len(failures) > 1 else ""
     raise ConfigError(f"{setting}: the checkpoint {folders[0]} is unreadable ({failures[0]}){older}")
 
@@ -347,19 +366,22 @@ def _load_folder(folder: str, replay_buffer, setting: str) -> dict:
 
 
 def restore_learning(
-    run_dir: str, loss, updater, replay_buffer=None, setting: str | None = None, retrained: bool = True
+    run_dir: str, loss, updater, replay_buffer=None, setting: str | None = None, resuming: bool = False
 ) -> dict:
     """Load the newest usable checkpoint of ``run_dir`` into ``loss`` and ``updater`` (and its rows
     into ``replay_buffer``); the saved state (frames, counters, env, RNG). The one way any part of
     cbdpi restores an agent: a resumed run, a replayed evaluation, a benchmark of a trained state.
-    A ``ConfigError`` where the checkpoint is of another algorithm or env than ``loss``."""
+    A ``ConfigError`` where the checkpoint is of another algorithm or env than ``loss``
+    (``resuming``: as ``load_checkpoint``'s, once the state fits)."""
     setting = setting or f"resume={run_dir!r}"
-    folder, state = _load_usable(run_dir, replay_buffer, setting, retrained)
+    folder, state, unusable = _load_usable(run_dir, replay_buffer, setting, resuming)
     try:
         loss.load_state_dict(state["loss"])
         updater.load_state_dict(state["updater"])
     except (KeyError, RuntimeError, ValueError) as err:  # missing or unexpected keys, other shapes
         raise another_configuration(setting, folder, err) from None
+    if resuming:
+        set_aside(folder, unusable)
     return state
 
 
@@ -403,7 +425,7 @@ def load_run_agent(run_dir: str, *, compile: bool | None = False, with_buffer: b
         actor, loss = make_agent(cfg, env)
         updater = make_updater(cfg, loss)
         replay_buffer = make_replay_buffer(cfg, None, env) if with_buffer else None
-        state = restore_learning(run_dir, loss, updater, replay_buffer, setting=repr(run_dir), retrained=False)
+        state = restore_learning(run_dir, loss, updater, replay_buffer, setting=repr(run_dir))
     except ConfigError:
         raise
     except Exception as err:  # a checkpoint of another configuration

@@ -107,7 +107,7 @@ class Run:
         cfg, run_dir = self.cfg, self.run_dir
         if cfg.replay_buffer.memmap:  # the killed run's live buffer files: the checkpoint's copy wins
             shutil.rmtree(os.path.join(run_dir, "replay_buffer"), ignore_errors=True)
-        saved = restore_learning(run_dir, self.loss, self.updater, self.replay_buffer)
+        saved = restore_learning(run_dir, self.loss, self.updater, self.replay_buffer, resuming=True)
         if saved["frames"] >= cfg.collector.total_frames:
             raise finished_error(run_dir, saved["frames"], cfg.collector.total_frames)
         self.counters = RunCounters.from_state_dict(saved["progress"])

@@ -36,7 +36,7 @@ def _flip_a_byte(path: Path) -> None:
 
 
 def _snapshot(run_dir: Path) -> dict:
-    """Every file of a run directory with its content (the lock and Hydra's log aside)."""
+    """Every file of a directory with its content (a run's lock and Hydra's log aside)."""
     skip = {"run.lock", "train.log"}
     return {
         str(p.relative_to(run_dir)): p.read_bytes()
@@ -58,14 +58,15 @@ def test_checkpoints_keep_generations_and_fall_back_past_a_corrupt_one(tmp_path,
     assert load_checkpoint(run_dir)["frames"] == 30 and capsys.readouterr().err == ""
 
     _flip_a_byte(root / "000000030" / STATE_FILE)  # still a valid zip with that byte in a tensor's data
+    before = _snapshot(tmp_path)
     state = load_checkpoint(run_dir)
     assert state["frames"] == 20 and torch.equal(state["weights"], torch.full((100,), 20.0))
     warning = capsys.readouterr().err.strip().splitlines()
     assert warning == [
         f"cbdpi: warning: the checkpoint {root / '000000030'} is unusable ({root / '000000030' / STATE_FILE} fails "
-        f"its sha256 digest); using the one before it, {root / '000000020'} (frame 20): frames 21-30 will be "
-        "trained again"
+        f"its sha256 digest); using the one before it, {root / '000000020'} (frame 20): frames 21-30 are not in it"
     ]
+    assert _snapshot(tmp_path) == before  # reading changes nothing
 
     (root / "000000020" / STATE_FILE).write_bytes(b"")  # truncated: none is usable
     with pytest.raises(ConfigError) as err:
@@ -74,9 +75,28 @@ def test_checkpoints_keep_generations_and_fall_back_past_a_corrupt_one(tmp_path,
     assert message.startswith(f"resume={run_dir!r}: the checkpoint {root / '000000030'} is unreadable (")
     assert "so is every one before it" in message and "\n" not in message
 
-    # the run resumed from the older one writes on from there: the abandoned newer one goes
+    # a run that went on from an older checkpoint writes on from there: the newer ones are of a future abandoned
     save_checkpoint(run_dir, {"frames": 25}, keep=2)
     assert sorted(os.listdir(root)) == ["000000020", "000000025", LATEST]
+
+
+@pytest.mark.slow
+def test_a_run_resumed_past_a_corrupt_checkpoint_trains_from_the_one_before(tmp_path, capfd):
+    run_dir = tmp_path / "run"
+    overrides = [*PENDULUM, "collector.total_frames=60"]
+    train(compose_config(overrides), str(run_dir))  # checkpoints at 40 and 60
+    root = run_dir / CHECKPOINT_DIR
+    _flip_a_byte(root / "000000060" / "replay_rows" / "observation.memmap")
+    capfd.readouterr()
+    summary = train(compose_config([*PENDULUM, "collector.total_frames=80"]), str(run_dir), resume=True)
+    warnings = [line for line in capfd.readouterr().err.splitlines() if line.startswith("cbdpi: warning:")]
+    assert warnings == [
+        f"cbdpi: warning: the checkpoint {root / '000000060'} is unusable "
+        f"({root / '000000060' / 'replay_rows' / 'observation.memmap'} fails its sha256 digest); using the one "
+        f"before it, {root / '000000040'} (frame 40): frames 41-60 will be trained again"
+    ]
+    assert summary["frames"] == 80 and summary["updates"] == 80 - 20 + 1
+    assert sorted(os.listdir(root)) == ["000000040", "000000080", LATEST]  # the unusable one went
 
 
 @pytest.mark.slow
