@@ -33,9 +33,9 @@ from cbdpi.checkpoint import restore_learning, rewind_csv_logs, rng_state, set_r
 from cbdpi.counters import RunCounters, TrainingClock, learning_begun
 from cbdpi.env_state import restore_collector_env
 from cbdpi.episode_log import EPISODES_FILE, EpisodeLog, ended_episodes, episode_scalars
-from cbdpi.errors import NonFiniteLossError
+from cbdpi.errors import CheckpointWriteError, NonFiniteLossError
 from cbdpi.hooks import Checkpoints, Evaluation, Logging, NonFiniteGuard, Progress, Summary, TrainScalars
-from cbdpi.run_dir import finished_error, run_lock
+from cbdpi.run_dir import finished_error, latest_checkpoint, run_lock
 from cbdpi.runtime import EXIT_STOPPED, StopRequest, code_version
 
 log = logging.getLogger("cbdpi")
@@ -79,7 +79,7 @@ class Run:
             # to the checkpoint, are the record, and this process's end writes the next summary
             with contextlib.suppress(FileNotFoundError):
                 os.remove(os.path.join(run_dir, "summary.json"))
-        logger = make_logger(cfg, run_dir, self.counters.wandb_id)
+        logger = make_logger(cfg, run_dir, self.counters.wandb_id, saved["frames"] if saved is not None else None)
         if cfg.logger.backend == "wandb":
             self.counters.wandb_id = logger.experiment.id
         if saved is not None:
@@ -89,7 +89,7 @@ class Run:
         self.clock = TrainingClock(self.counters.frames, self.counters.seconds)
         self.batch_frames, self.update_metrics, self.interrupted = cfg.collector.frames_per_batch, {}, False
         self.ended_episodes: list[dict] = []  # the episodes the last batch ended (cbdpi.episode_log)
-        self.guard, self.checkpoints = NonFiniteGuard(), Checkpoints(cfg.checkpoint.interval)
+        self.guard, self.checkpoints = NonFiniteGuard(), Checkpoints(cfg.checkpoint.interval, cfg.checkpoint.keep)
         self.logging, self.summary = Logging(logger), Summary()
         self.progress = Progress(cfg.collector.total_frames, self.counters.frames, cfg.logger.log_interval, compiled)
         self.hooks = [
@@ -110,7 +110,7 @@ class Run:
         cfg, run_dir = self.cfg, self.run_dir
         if cfg.replay_buffer.memmap:  # the killed run's live buffer files: the checkpoint's copy wins
             shutil.rmtree(os.path.join(run_dir, "replay_buffer"), ignore_errors=True)
-        saved = restore_learning(run_dir, self.loss, self.updater, self.replay_buffer)
+        saved = restore_learning(run_dir, self.loss, self.updater, self.replay_buffer, resuming=True)
         if saved["frames"] >= cfg.collector.total_frames:
             raise finished_error(run_dir, saved["frames"], cfg.collector.total_frames)
         self.counters = RunCounters.from_state_dict(saved["progress"])
@@ -167,6 +167,9 @@ class Run:
         except KeyboardInterrupt:  # a second signal: stop now, mid-update, keeping the last checkpoint
             self._stopped_without_checkpoint("without a new checkpoint; the last one is kept")
             raise
+        except CheckpointWriteError as err:
+            self.close()
+            raise self._write_failed(err) from None
         except NonFiniteLossError as err:
             # the state from before the update that produced the NaN/inf, so nothing good is lost
             folder = self.checkpoints.save(self, self.guard.last_good)
@@ -184,6 +187,15 @@ class Run:
             self.collector.shutdown()
         return self.finish()
 
+    def _continue_with(self) -> str:
+        return "the same command" if self.cfg.resume == "auto" else f"python train.py resume={self.run_dir}"
+
+    def _write_failed(self, err: CheckpointWriteError) -> CheckpointWriteError:
+        then = "then continue with: " + self._continue_with()
+        if latest_checkpoint(self.run_dir) is None:  # nothing to continue from
+            then = "then run the same command again"
+        return CheckpointWriteError(f"{err}; make room (or raise the file-size limit), {then}")
+
     def _stopped_without_checkpoint(self, how: str) -> None:
         print(f"cbdpi: stopped at frame {self.counters.frames} {how}", file=sys.stderr)
         self.close()
@@ -192,12 +204,16 @@ class Run:
         """The hooks' ends (a final evaluation and checkpoint, each unless just done, then
         ``summary.json``); the summary."""
         metrics = {}
-        for hook in self.hooks:
-            hook.at_end(self, metrics)
+        try:
+            for hook in self.hooks:
+                hook.at_end(self, metrics)
+        except CheckpointWriteError as err:
+            self.close()
+            raise self._write_failed(err) from None
         counters, summary = self.counters, self.summary.written
         self.close()
         if self.interrupted:
-            how = "the same command" if self.cfg.resume == "auto" else f"python train.py resume={self.run_dir}"
+            how = self._continue_with()
             name = signal.Signals(self.stop.signal).name
             log.info(
                 "stopped by %s at frame %d with a checkpoint (exit status %d); continue with: %s",

@@ -8,6 +8,7 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.envs import GymEnv, Transform, TransformedEnv
 
+from cbdpi.checkpoint import read_state
 from cbdpi.command_line import check_command_line, compose_checked
 from cbdpi.config import ALGOS, validate_config
 from cbdpi.errors import ConfigError, NonFiniteLossError
@@ -60,6 +61,7 @@ BAD_CONFIGS = [
     ),
     ("env.constructor=torchrl.envs.NoSuchEnv", "env.constructor='torchrl.envs.NoSuchEnv': cannot import it"),
     ("env.new_world_per_episode=sometimes", "env.new_world_per_episode='sometimes': must be auto, true or false"),
+    ("checkpoint.keep=0", "checkpoint.keep=0: must be >= 1 (the newest checkpoint and the ones kept to fall back on)"),
 ]
 if not torch.cuda.is_available():
     BAD_CONFIGS.append(("device=cuda", "device='cuda': CUDA is not available on this machine (use device=cpu or auto)"))
@@ -81,6 +83,7 @@ TYPE_ERRORS = [
     ("algo=tqc tqc.num_quantiles=many", "tqc.num_quantiles='many': must be an integer"),
     ("algo=crossq crossq.renorm_warmup=1.5", "crossq.renorm_warmup=1.5: must be an integer"),
     ("loss.nosuch=1", "loss.nosuch=1: no such setting"),
+    ("algo=5", "algo=5: must be one of cbdpi, crossq, sac, sac_zoo, td3, tqc (conf/algo/)"),
     ("collector.total_frames=${nope}", "collector.total_frames='${nope}': Interpolation key 'nope' not found"),
 ]
 
@@ -179,8 +182,8 @@ def test_a_rejected_resume_leaves_the_run_as_it_was(tmp_path):
     result = run_train([f"resume={run_dir}"], tmp_path, timeout=180)  # finished: found before Hydra starts
     assert result.returncode == 2 and "this run already finished" in result.stderr.strip().splitlines()[-1]
     assert sorted(os.walk(run_dir)) == before
-    state = Path(latest_checkpoint(str(run_dir))) / "state.pt"
-    state.write_bytes(state.read_bytes()[:100])  # unreadable: found while building, after Hydra started
+    for state in (run_dir / CHECKPOINT_DIR).glob("*/state.pt"):  # every generation: none to fall back on
+        state.write_bytes(state.read_bytes()[:100])  # unreadable: found while building, after Hydra started
     before = sorted(os.walk(run_dir))
     result = run_train([f"resume={run_dir}", "collector.total_frames=100"], tmp_path, timeout=180)
     assert result.returncode == 2 and "is unreadable" in result.stderr.strip().splitlines()[-1]
@@ -231,8 +234,8 @@ def test_resume_errors(tmp_path, monkeypatch):
     with pytest.raises(ConfigError, match=r"this run already finished \(60 of 60 frames\); pass collector"):
         train(OmegaConf.merge(saved, {"collector": {"total_frames": 60}}), str(run_dir), resume=True)
 
-    state = Path(latest_checkpoint(str(run_dir))) / "state.pt"
-    state.write_bytes(state.read_bytes()[:100])  # a truncated write
+    for state in (run_dir / CHECKPOINT_DIR).glob("*/state.pt"):  # every generation: none to fall back on
+        state.write_bytes(state.read_bytes()[:100])  # a truncated write
     with pytest.raises(ConfigError, match=r"the checkpoint .* is unreadable \("):
         train(saved, str(run_dir), resume=True)
     (run_dir / CHECKPOINT_DIR / LATEST).unlink()
@@ -266,7 +269,7 @@ def test_nan_stops_the_run_naming_the_term_and_saves_the_last_good_state(tmp_pat
         NonFiniteLossError, match=r"^loss_critic became nan during update \d+: .*the last good state"
     ) as e:
         train(cfg, str(tmp_path))
-    state = torch.load(Path(latest_checkpoint(str(tmp_path))) / "state.pt", weights_only=False)
+    state = read_state(Path(latest_checkpoint(str(tmp_path))) / "state.pt")
     assert state["updater"]["num_updates"] >= 1  # it learned before it broke, and kept that
     assert all(torch.isfinite(v).all() for v in state["loss"].values() if v.is_floating_point())
     assert f"update {state['updater']['num_updates'] + 1}" in str(e.value)
