@@ -29,6 +29,7 @@ from cbdpi.run_dir import (
     discard_new_directories,
     discard_resume_subdir,
     resume_config,
+    saved_label,
 )
 from cbdpi.runtime import EXIT_STOPPED, EXIT_WRITE_FAILED, requeue_through_submitit
 
@@ -58,8 +59,6 @@ def main(cfg: DictConfig) -> float:
 
     hydra_cfg = HydraConfig.get()
     resuming = cfg.resume not in (None, "auto")
-    if cfg.label is None and not resuming:  # before resume=auto's check: the label is part of the saved config
-        cfg.label = run_label(cfg.algo, hydra_cfg.overrides.task)
     try:
         if resuming:
             run_dir = os.path.abspath(cfg.resume)
@@ -79,6 +78,8 @@ def main(cfg: DictConfig) -> float:
                         f"cbdpi: warning: {run_dir} held a run without a checkpoint; starting it again", file=sys.stderr
                     )
                     shutil.rmtree(stale)
+            if cfg.label is None:  # derived from the command line, or the run's own where it continues
+                cfg.label = saved_label(run_dir) if resuming else run_label(cfg.algo, hydra_cfg.overrides.task)
             if hydra_cfg.mode == RunMode.MULTIRUN and cfg.logger.wandb.group is None:
                 cfg.logger.wandb.group = hydra_cfg.sweep.dir  # jobs of one sweep, grouped in wandb
         summary = train(cfg, run_dir, resume=resuming)

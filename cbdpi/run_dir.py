@@ -256,11 +256,18 @@ def config_differences(saved: Mapping, cfg: Mapping) -> list[str]:
     old = _flatten(OmegaConf.to_container(saved, resolve=True))
     new = _flatten(OmegaConf.to_container(cfg, resolve=True))
     allowed = (*RESUME_OVERRIDES, *IGNORED_DIFFERENCES)
+    if new.get("label") is None:  # not given: derived from the other settings, which are compared
+        allowed = (*allowed, "label")
     differences = []
     for key in sorted(old.keys() & new.keys()):
         if old[key] != new[key] and not any(key == a or key.startswith(a + ".") for a in allowed):
             differences.append(f"{key}={new[key]!r} (run: {old[key]!r})")
     return differences
+
+
+def saved_label(run_dir: str) -> str | None:
+    """The label the run in ``run_dir`` was saved with (its ``config.yaml``)."""
+    return OmegaConf.select(OmegaConf.load(os.path.join(run_dir, "config.yaml")), "label", default=None)
 
 
 def auto_resume_config(cfg: Mapping, run_dir: str) -> tuple[DictConfig, bool]:
