@@ -143,8 +143,11 @@ def test_resume_auto_on_a_finished_run_or_another_config(tmp_path):
         f"(run: 40.0); give this configuration another directory, or continue that run with resume={run}"
     ]
     assert {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()} == files  # nothing changed
-    longer = run_train([*args, "collector.total_frames=80"], tmp_path)  # the budget may grow
+    label = OmegaConf.load(run / "config.yaml").label
+    # the budget may grow, and how it is measured change, under the run's own label
+    longer = run_train([*args, "collector.total_frames=80", "eval.episodes=2"], tmp_path)
     assert longer.returncode == 0 and json.loads((run / "summary.json").read_text())["frames"] == 80
+    assert OmegaConf.load(run / "config.yaml").label == label
 
 
 SEARCH = [
