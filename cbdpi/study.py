@@ -245,6 +245,7 @@ def study_figure(report: dict, path: str):
     settings' importances for the return, and each sensitivity curve around the best trial."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.ticker import NullFormatter
 
     curves = report.get("sensitivity", {})
     panels = 2 + len(curves)
@@ -261,6 +262,7 @@ def study_figure(report: dict, path: str):
         ax.plot([p["gflops"] for p in front], [p["return"] for p in front], "o-", color="C3", label="Pareto front")
         ax.legend(loc="lower right", fontsize=8)
         ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(NullFormatter())  # the decades' labels only: minor ones overlap
     ax.set(xlabel="GFLOPs per env step", ylabel="mean evaluation return (AUC)", title="trials: return vs compute")
     importances = report.get("importances", {}).get("return", {})
     top = list(importances.items())[:8][::-1]
