@@ -31,8 +31,6 @@ def probe_env(cfg: DictConfig, steps: int = PROBE_STEPS, seed: int = 0) -> dict:
         with torch.random.fork_rng():
             torch.manual_seed(seed)
             rollout = env.rollout(steps, break_when_any_done=False)  # no policy: uniform actions
-        time_limit = getattr(env.base_env, "_env", None)
-        spec = getattr(getattr(time_limit, "spec", None), "max_episode_steps", None)
     finally:
         env.close()
     nxt = rollout["next"]
@@ -60,8 +58,18 @@ def probe_env(cfg: DictConfig, steps: int = PROBE_STEPS, seed: int = 0) -> dict:
         "terminated_share": terminated[ended].double().mean().item() if len(ended) else 0.0,
         "terminal_rewards": sorted({round(r, 3) for r in reward[terminated].tolist()})[:10],
         "episode_length_median": lengths.median().item() if len(ended) else None,
-        "time_limit": spec,
+        "time_limit": cfg.env.get("max_episode_steps") or _registered_time_limit(cfg.env.name),
     }
+
+
+def _registered_time_limit(name: str) -> int | None:
+    """The time limit Gymnasium registers for ``name`` (None for an env it does not know)."""
+    import gymnasium
+
+    try:
+        return gymnasium.spec(name).max_episode_steps
+    except gymnasium.error.Error:
+        return None
 
 
 def main(argv: Sequence[str] | None = None) -> int:

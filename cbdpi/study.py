@@ -98,6 +98,17 @@ def _seeds(trial, records: list[dict]) -> dict | None:
     return _record(trial, records).get("seeds")
 
 
+def best_trial(study):
+    """The complete trial with the best first objective (the return), or None."""
+    from optuna.trial import TrialState
+
+    complete = [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE]
+    if not complete:
+        return None
+    sign = 1 if study.directions[0].name == "MAXIMIZE" else -1
+    return max(complete, key=lambda t: sign * t.values[0])
+
+
 def study_report(study, sweep_dir: str | None = None) -> dict:
     """The best trial by return, the Pareto front (with a compute objective), the importances
     (where two or more trials are complete) and every complete trial's objectives, settings and,
@@ -111,7 +122,6 @@ def study_report(study, sweep_dir: str | None = None) -> dict:
     if not complete:
         return report
     records = trial_records(sweep_dir) if sweep_dir else []
-    sign = 1 if directions[0] == "maximize" else -1
     # mean decrease in impurity of a random forest on the trials: Optuna's evaluator that runs with
     # current scikit-learn (optuna 2.10's fANOVA does not); seeded, so a report is reproducible
     evaluator = optuna.importance.MeanDecreaseImpurityImportanceEvaluator(seed=0)
@@ -124,7 +134,7 @@ def study_report(study, sweep_dir: str | None = None) -> dict:
         item["seconds_per_env_step"] = record.get("seconds_per_env_step")
         return item
 
-    best = max(complete, key=lambda t: sign * t.values[0])
+    best = best_trial(study)
     report["best"] = {**entry(best), "overrides": _overrides(best.params)}
     if len(directions) == 2:
         front = sorted(study.best_trials, key=lambda t: t.values[1])
@@ -201,10 +211,10 @@ def sensitivity_arguments(study, sweep_dir: str, setting: str) -> list[str]:
     from cbdpi.errors import ConfigError
 
     name, _, values = setting.partition("=")
-    report = study_report(study, sweep_dir)
-    if "best" not in report:
+    trial = best_trial(study)  # not study_report: its importances are not needed here
+    if trial is None:
         raise ConfigError(f"{sweep_dir!r}: no complete trial yet")
-    best = dict(o.split("=", 1) for o in report["best"]["overrides"])
+    best = dict(o.split("=", 1) for o in _overrides(trial.params))
     if name not in best or not values:
         raise ConfigError(
             f"--sensitivity {setting!r}: give one of the study's settings as NAME=V1,V2,... ({sorted(best)})"
