@@ -36,6 +36,10 @@ def check_command_line(argv: list[str], config_dir: str, config_name: str = "con
         overrides = OverridesParser.create().parse_overrides(args.overrides)
     except HydraException:  # a malformed override, or another sweeper's syntax: Hydra says which
         return
+    if args.multirun and "hydra.sweeper.seeds" in (given := command_line_values(args.overrides)):
+        from cbdpi.study import check_seeds
+
+        check_seeds(given["hydra.sweeper.seeds"])  # a study's seeds: checked before the sweeper starts
     jobs = _sweep_jobs(overrides) if args.multirun else [args.overrides]
     with initialize_config_dir(config_dir=config_dir, version_base="1.3", job_name="train"):
         for job in jobs:

@@ -42,6 +42,19 @@ EXPORT_FILE = "study.json"
 SENSITIVITY_PREFIX = "sensitivity_"  # <sweep dir>/sensitivity_<setting>: a grid study around the best trial
 
 
+def check_seeds(seeds) -> list[int]:
+    """``hydra.sweeper.seeds`` as a list of distinct non-negative ints; a ``ConfigError`` otherwise
+    (each seed's run has its own directory, ``seed_<n>``: a seed given twice would share one)."""
+    from cbdpi.errors import ConfigError
+
+    given = list(seeds) if isinstance(seeds, Sequence) and not isinstance(seeds, str) else [seeds]
+    if not given or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in given):
+        raise ConfigError(f"hydra.sweeper.seeds={given}: a trial needs one or more seeds, each an integer >= 0")
+    if len(set(given)) != len(given):
+        raise ConfigError(f"hydra.sweeper.seeds={given}: a seed given twice would run twice in one directory")
+    return given
+
+
 def _storage(sweep_dir: str) -> str:
     return f"sqlite:///{os.path.abspath(os.path.join(sweep_dir, STORAGE_FILE))}"
 

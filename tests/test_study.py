@@ -210,3 +210,23 @@ def test_the_study_tables_give_the_best_trial_with_its_seeds_range_and_the_front
     front = _rows(front_part)
     assert [int(r[0]) for r in front] == [p.number for p in sorted(stored.best_trials, key=lambda t: t.values[1])]
     assert _rows(importance_part)[0][0] == "loss.alpha"  # the setting the return depends on, first
+
+
+@pytest.mark.parametrize(
+    "seeds, message",
+    [
+        ("[]", "hydra.sweeper.seeds=[]: a trial needs one or more seeds, each an integer >= 0"),
+        ("[0,-1]", "hydra.sweeper.seeds=[0, -1]: a trial needs one or more seeds, each an integer >= 0"),
+        ("[0,0]", "hydra.sweeper.seeds=[0, 0]: a seed given twice would run twice in one directory"),
+    ],
+)
+def test_a_study_without_seeds_or_with_one_twice_is_one_line_before_anything_starts(seeds, message):
+    from cbdpi.command_line import check_command_line
+    from cbdpi.errors import ConfigError
+    from conftest import ROOT
+
+    args = ["-m", "+search=cbdpi", "env=Pendulum-v1", f"hydra.sweeper.seeds={seeds}"]
+    with pytest.raises(ConfigError) as err:
+        check_command_line(args, str(ROOT / "conf"))
+    assert str(err.value) == message
+    check_command_line([*args[:-1], "hydra.sweeper.seeds=[0,1]"], str(ROOT / "conf"))  # distinct seeds pass

@@ -33,7 +33,7 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from hydra.core.utils import JobReturn, JobStatus
 
-from cbdpi.study import TRIAL_FILE  # in each trial's directory: its seeds' values and its cost
+from cbdpi.study import TRIAL_FILE, check_seeds  # TRIAL_FILE: in each trial's directory, its seeds' values
 
 log = logging.getLogger("cbdpi")
 
@@ -109,11 +109,7 @@ if OptunaSweeper is not None:
     class ContinuingOptunaSweeper(OptunaSweeper):
         def __init__(self, seeds=(0,), **kwargs):
             super().__init__(**kwargs)
-            if not seeds:
-                from cbdpi.errors import ConfigError
-
-                raise ConfigError("hydra.sweeper.seeds=[]: a trial needs at least one seed")
-            self.seeds = [int(s) for s in seeds]
+            self.seeds = check_seeds(seeds)  # train.py checks a command line's before Hydra starts
 
         def setup(self, *, hydra_context, task_function, config) -> None:
             super().setup(hydra_context=hydra_context, task_function=task_function, config=config)
