@@ -39,12 +39,13 @@ def denormal_counts(state) -> tuple[int, int]:
 
 
 def time_updates(run_dir: str, flush: bool, threads: int, updates: int) -> dict:
-    from cbdpi.checkpoint import load_run_agent
+    from cbdpi.agent import restore_agent
     from cbdpi.machine import tune_cpu, tune_malloc
 
     tune_cpu() if flush else tune_malloc()  # before torch's first multi-threaded operation
     torch.set_num_threads(threads)
-    _, _, _, updater, replay_buffer, saved = load_run_agent(run_dir, compile=None, with_buffer=True)
+    agent, saved = restore_agent(run_dir, compile=None, with_buffer=True)
+    updater, replay_buffer = agent.updater, agent.replay_buffer
     torch.manual_seed(0)  # the same batches in every child
     batches = [updater.sample(replay_buffer) for _ in range(updates + 1)]
     updater.update(batches[0])  # compiles

@@ -18,21 +18,25 @@ adds the transforms ``train.py`` uses).
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 from hydra import compose, initialize_config_dir
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 
-from cbdpi.builders import make_agent, make_replay_buffer, make_updater, resolve_device
+from cbdpi.builders import make_actor_and_loss, make_env, make_replay_buffer, make_updater, resolve_device
+from cbdpi.checkpoint import another_configuration, read_checkpoint
+from cbdpi.checkpoint_layout import latest_checkpoint
 from cbdpi.command_line import compose_checked
 from cbdpi.config import validate_config
 from cbdpi.counters import learning_begun
+from cbdpi.errors import ConfigError, first_line
 from cbdpi.machine import seed_everything, tune_cpu
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
@@ -86,6 +90,44 @@ def make_cbdpi(
     the env itself is ``env``). ``device``: default the configuration's (``auto``)."""
     cfg = compose_config(overrides)
     prepare_process(cfg)
-    actor, loss = make_agent(cfg, env, resolve_device(device or cfg.device))
+    actor, loss = make_actor_and_loss(cfg, env, resolve_device(device or cfg.device))
     updater = make_updater(cfg, loss)
     return CBDPIAgent(cfg, actor, loss, updater, make_replay_buffer(cfg, scratch_dir))
+
+
+def restore_agent(run_dir: str, *, compile: bool | None = False, with_buffer: bool = False) -> tuple[CBDPIAgent, dict]:
+    """The agent of ``run_dir``'s newest usable checkpoint, rebuilt on the CPU from the run's own
+    ``config.yaml``, and the checkpoint's state (frames, counters, ...). ``compile``: whether its
+    updates are compiled (None: as the run was); ``with_buffer``: its replay buffer's rows too
+    (else the agent's buffer is empty). A ``ConfigError`` naming the directory where it is not a
+    run, holds no checkpoint, or holds one of another configuration. What a replayed evaluation
+    and a benchmark of a trained state load."""
+    config = os.path.join(run_dir, "config.yaml")
+    if not os.path.isfile(config):
+        raise ConfigError(f"{run_dir!r}: no config.yaml there: not a run directory")
+    if latest_checkpoint(run_dir) is None:
+        raise ConfigError(f"{run_dir!r}: no checkpoint (checkpoints/LATEST is missing)")
+    cfg = OmegaConf.load(config)
+    missing = [key for key in ("seed", "env", "eval.episodes") if OmegaConf.select(cfg, key) is None]
+    if missing:
+        raise ConfigError(f"{run_dir!r}: its config.yaml has no {', '.join(missing)}: not a cbdpi run's configuration")
+    if compile is not None:
+        cfg = OmegaConf.merge(cfg, {"compile": compile})
+    env = make_env(cfg.env, cfg.seed, num_envs=1)  # for the specs
+    try:
+        actor, loss = make_actor_and_loss(cfg, env)
+        updater = make_updater(cfg, loss)
+        replay_buffer = make_replay_buffer(cfg, None, env)
+        folder, state, _ = read_checkpoint(run_dir, replay_buffer if with_buffer else None, setting=repr(run_dir))
+        try:
+            loss.load_state_dict(state["loss"])
+            updater.load_state_dict(state["updater"])
+        except (KeyError, RuntimeError, ValueError) as err:  # missing or unexpected keys, other shapes
+            raise another_configuration(repr(run_dir), folder, err) from None
+    except ConfigError:
+        raise
+    except Exception as err:  # a checkpoint of another configuration
+        raise ConfigError(f"{run_dir!r}: cannot load {latest_checkpoint(run_dir)} ({first_line(err)})") from None
+    finally:
+        env.close()
+    return CBDPIAgent(cfg, actor, loss, updater, replay_buffer), state

@@ -182,7 +182,7 @@ def resolve_precision(name: str, device: torch.device | str = "cpu") -> str:
     return name
 
 
-def make_agent(cfg, env: EnvBase, device: torch.device | str = "cpu") -> tuple[DiscriminatorActor, CBDPILoss]:
+def make_actor_and_loss(cfg, env: EnvBase, device: torch.device | str = "cpu") -> tuple[DiscriminatorActor, CBDPILoss]:
     """The acting policy and the loss module (critics, shared VAE), sized from the env's specs.
 
     ``algo=sac``, ``sac_zoo``, ``tqc``, ``td3`` or ``crossq`` swaps in that baseline
@@ -254,18 +254,17 @@ def make_updater(cfg, loss):
     )
 
 
-def make_collector(cfg, env: EnvBase, actor, frames_done: int = 0, device: torch.device | str = "cpu") -> Collector:
-    """TorchRL collector running the actor (uniform random for the warm-up frames).
-
-    ``frames_done``: frames a resumed run has already collected (the collector then runs the rest,
-    and its warm-up is what remains of it). ``collector.num_collectors`` > 1 runs that many
-    collector processes (TorchRL's process backend), each with its own env copies, synchronously.
-    """
+def make_collector(cfg, env: EnvBase, actor, device: torch.device | str = "cpu") -> Collector:
+    """TorchRL collector running the actor (uniform random for the warm-up frames), for the
+    run's whole budget: a continued run sets how far it has got through the collector's own
+    ``load_state_dict`` (``cbdpi.collector_state``). ``collector.num_collectors`` > 1 runs that
+    many collector processes (TorchRL's process backend), each with its own env copies,
+    synchronously."""
     col = cfg.collector
     options = dict(
         frames_per_batch=col.frames_per_batch,
-        total_frames=col.total_frames - frames_done,
-        init_random_frames=max(0, col.init_random_frames - frames_done),
+        total_frames=col.total_frames,
+        init_random_frames=col.init_random_frames,
         exploration_type=ExplorationType.RANDOM,
     )
     if torch.device(device).type != "cpu":
@@ -307,36 +306,59 @@ def buffer_device(cfg, device: torch.device | str = "cpu") -> torch.device:
     return torch.device(device) if setting == "auto" else resolve_device(setting)
 
 
+def check_buffer_fits(cfg, env: EnvBase, device: torch.device | str = "cpu", scratch_dir: str | None = None) -> None:
+    """That a full buffer fits in the memory (or the disk under ``scratch_dir``, for memmap) this
+    machine has: a clear error at start, not an OOM kill hours later. (A buffer on a GPU is
+    checked against the GPU's free memory.)"""
+    rb = cfg.replay_buffer
+    storage_device = buffer_device(cfg, device)
+    need = replay_buffer_bytes(env, rb.capacity)
+    if rb.memmap:
+        have, what = shutil.disk_usage(_existing(scratch_dir or ".")).free, "free disk space"
+    elif storage_device.type == "cuda":
+        have, what = torch.cuda.mem_get_info(storage_device)[0], f"free memory on {storage_device}"
+    else:
+        have, what = available_memory(), "available memory"
+    if have is not None and need > 0.8 * have:
+        hint = "lower it" + ("" if rb.memmap else " or set replay_buffer.memmap=true (disk storage)")
+        raise ConfigError(
+            f"replay_buffer.capacity={rb.capacity}: a full buffer needs {need / 2**30:.1f} GiB "
+            f"and this machine has {have / 2**30:.1f} GiB of {what}; {hint}"
+        )
+
+
+def _existing(path: str) -> str:
+    path = os.path.abspath(path)
+    while not os.path.exists(path):
+        path = os.path.dirname(path)
+    return path
+
+
+def check_buildable(cfg) -> None:
+    """What building a run of ``cfg`` would refuse, found without building it: the device, the env
+    (its spaces and observation entries) and the room a full replay buffer needs.
+    ``train.py`` checks this before Hydra creates the run's directory."""
+    device = resolve_device(cfg.device)
+    env = make_env(cfg.env, cfg.seed, num_envs=1)
+    try:
+        check_buffer_fits(cfg, env, device)
+    finally:
+        env.close()
+
+
 def make_replay_buffer(
     cfg, scratch_dir: str | None = None, env: EnvBase | None = None, device: torch.device | str = "cpu"
 ) -> TensorDictReplayBuffer:
     """Uniform replay over a lazily allocated storage (memory-mapped under ``scratch_dir`` if
     ``replay_buffer.memmap``; on ``buffer_device(cfg, device)`` otherwise). Given ``env``, first
-    checks that a full buffer fits in the memory (or the disk, for memmap) this machine has: a
-    clear error at start, not an OOM kill hours later. (A buffer on a GPU is checked against the
-    GPU's free memory.)"""
+    checks that a full buffer fits (``check_buffer_fits``)."""
     rb = cfg.replay_buffer
-    storage_device = buffer_device(cfg, device)
-    scratch = os.path.join(scratch_dir or ".", "replay_buffer")
     if env is not None:
-        need = replay_buffer_bytes(env, rb.capacity)
-        if rb.memmap:
-            os.makedirs(scratch_dir or ".", exist_ok=True)
-            have, what = shutil.disk_usage(scratch_dir or ".").free, "free disk space"
-        elif storage_device.type == "cuda":
-            have, what = torch.cuda.mem_get_info(storage_device)[0], f"free memory on {storage_device}"
-        else:
-            have, what = available_memory(), "available memory"
-        if have is not None and need > 0.8 * have:
-            hint = "lower it" + ("" if rb.memmap else " or set replay_buffer.memmap=true (disk storage)")
-            raise ConfigError(
-                f"replay_buffer.capacity={rb.capacity}: a full buffer needs {need / 2**30:.1f} GiB "
-                f"and this machine has {have / 2**30:.1f} GiB of {what}; {hint}"
-            )
+        check_buffer_fits(cfg, env, device, scratch_dir)
     if rb.memmap:
-        storage = LazyMemmapStorage(rb.capacity, scratch_dir=scratch)
+        storage = LazyMemmapStorage(rb.capacity, scratch_dir=os.path.join(scratch_dir or ".", "replay_buffer"))
     else:
-        storage = LazyTensorStorage(rb.capacity, device=storage_device)
+        storage = LazyTensorStorage(rb.capacity, device=buffer_device(cfg, device))
     return TensorDictReplayBuffer(storage=storage)
 
 

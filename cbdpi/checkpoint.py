@@ -26,8 +26,8 @@ with ``replay_buffer.capacity`` (TorchRL's ``ReplayBuffer.dumps`` writes the who
 storage: 77 MB for 5k Pendulum frames in a 1M buffer). A buffer that has wrapped around is full:
 all its rows are written, and the writer's cursor says where the next one goes.
 
-The names of this layout, the reading of ``LATEST`` and the run's lock live in ``cbdpi.run_dir``,
-which needs no torch.
+The names of this layout and the reading of ``LATEST`` live in ``cbdpi.checkpoint_layout``, which
+needs no torch. What a run's state holds is the run's (``cbdpi.run.Run.state_dict``).
 """
 
 from __future__ import annotations
@@ -46,11 +46,10 @@ from typing import NamedTuple
 
 import numpy as np
 import torch
-from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
 
+from cbdpi.checkpoint_layout import CHECKPOINT_DIR, LATEST, generation_key, latest_checkpoint, no_checkpoint_error
 from cbdpi.errors import CheckpointWriteError, ConfigError, first_line
-from cbdpi.run_dir import CHECKPOINT_DIR, LATEST, generation_key, latest_checkpoint, no_checkpoint_error
 
 STATE_FILE = "state.pt"
 BUFFER_ROWS_DIR = "replay_rows"
@@ -260,6 +259,18 @@ class UnusableCheckpoint(Exception):
     digest, or unreadable."""
 
 
+class Loaded(NamedTuple):
+    folder: str  # the checkpoint read
+    state: dict  # what it holds (the replay buffer's rows are loaded into the buffer given)
+    unusable: list[str]  # the newer generations that could not be read (``set_aside``)
+
+
+def read_checkpoint(run_dir: str, replay_buffer=None, setting: str | None = None, resuming: bool = False) -> Loaded:
+    """``load_checkpoint``'s reading, without setting the unusable generations aside: the caller
+    does that once the state fits what it loads it into."""
+    return Loaded(*_load_usable(run_dir, replay_buffer, setting or f"resume={run_dir!r}", resuming))
+
+
 def load_checkpoint(run_dir: str, replay_buffer=None, setting: str | None = None, resuming: bool = False) -> dict:
     """The state of a run's newest usable checkpoint (and its replay buffer loaded into
     ``replay_buffer``). Where the newest is unusable, the newest of the generations before it
@@ -365,97 +376,8 @@ def _load_folder(folder: str, replay_buffer, setting: str) -> dict:
     return state
 
 
-def restore_learning(
-    run_dir: str, loss, updater, replay_buffer=None, setting: str | None = None, resuming: bool = False
-) -> dict:
-    """Load the newest usable checkpoint of ``run_dir`` into ``loss`` and ``updater`` (and its rows
-    into ``replay_buffer``); the saved state (frames, counters, env, RNG). The one way any part of
-    cbdpi restores an agent: a resumed run, a replayed evaluation, a benchmark of a trained state.
-    A ``ConfigError`` where the checkpoint is of another algorithm or env than ``loss``
-    (``resuming``: as ``load_checkpoint``'s, once the state fits)."""
-    setting = setting or f"resume={run_dir!r}"
-    folder, state, unusable = _load_usable(run_dir, replay_buffer, setting, resuming)
-    try:
-        loss.load_state_dict(state["loss"])
-        updater.load_state_dict(state["updater"])
-    except (KeyError, RuntimeError, ValueError) as err:  # missing or unexpected keys, other shapes
-        raise another_configuration(setting, folder, err) from None
-    if resuming:
-        set_aside(folder, unusable)
-    return state
-
-
 def another_configuration(setting: str, folder: str, err: BaseException) -> ConfigError:
     return ConfigError(
         f"{setting}: the checkpoint {folder} is of another configuration than the run's config.yaml "
         f"(another algorithm or env?): {first_line(err)}"
     )
-
-
-class RestoredAgent(NamedTuple):
-    cfg: DictConfig  # the run's config.yaml (with compile as asked)
-    actor: torch.nn.Module
-    loss: torch.nn.Module
-    updater: object
-    replay_buffer: object | None  # the buffer's rows, where asked for
-    state: dict  # the checkpoint (frames, counters, ...)
-
-
-def load_run_agent(run_dir: str, *, compile: bool | None = False, with_buffer: bool = False) -> RestoredAgent:
-    """The agent of ``run_dir``'s newest checkpoint, rebuilt on the CPU from the run's own
-    ``config.yaml`` (``compile``: whether its updates are compiled, None: as the run was;
-    ``with_buffer``: its replay buffer too). A ``ConfigError`` naming the directory where it is not a run, holds no
-    checkpoint, or holds one of another configuration."""
-    from cbdpi.builders import make_agent, make_env, make_replay_buffer, make_updater
-
-    config = os.path.join(run_dir, "config.yaml")
-    if not os.path.isfile(config):
-        raise ConfigError(f"{run_dir!r}: no config.yaml there: not a run directory")
-    folder = latest_checkpoint(run_dir)
-    if folder is None:
-        raise ConfigError(f"{run_dir!r}: no checkpoint (checkpoints/LATEST is missing)")
-    cfg = OmegaConf.load(config)
-    missing = [key for key in ("seed", "env", "eval.episodes") if OmegaConf.select(cfg, key) is None]
-    if missing:
-        raise ConfigError(f"{run_dir!r}: its config.yaml has no {', '.join(missing)}: not a cbdpi run's configuration")
-    if compile is not None:
-        cfg = OmegaConf.merge(cfg, {"compile": compile})
-    env = make_env(cfg.env, cfg.seed, num_envs=1)  # for the specs
-    try:
-        actor, loss = make_agent(cfg, env)
-        updater = make_updater(cfg, loss)
-        replay_buffer = make_replay_buffer(cfg, None, env) if with_buffer else None
-        state = restore_learning(run_dir, loss, updater, replay_buffer, setting=repr(run_dir))
-    except ConfigError:
-        raise
-    except Exception as err:  # a checkpoint of another configuration
-        raise ConfigError(f"{run_dir!r}: cannot load {folder} ({first_line(err)})") from None
-    finally:
-        env.close()
-    return RestoredAgent(cfg, actor, loss, updater, replay_buffer, state)
-
-
-def rewind_csv_logs(log_dir: str, frames: int) -> None:
-    """Drop the CSV log rows a killed run wrote after its last checkpoint (steps > ``frames``), so
-    that a resumed run's logs read as one run. TorchRL's ``CSVLogger`` appends to these files."""
-    for dirpath, _, files in os.walk(log_dir):
-        for file in files:
-            if not file.endswith(".csv"):
-                continue
-            path = os.path.join(dirpath, file)
-            with open(path) as f:
-                lines = f.readlines()
-            kept = [line for line in lines if not _after(line, frames)]
-            if len(kept) != len(lines):
-                with open(path + ".tmp", "w") as f:
-                    f.writelines(kept)
-                os.replace(path + ".tmp", path)
-
-
-def _after(line: str, frames: int) -> bool:
-    if not line.endswith("\n"):  # the last row, half written when the process died
-        return True
-    try:
-        return float(line.split(",", 1)[0]) > frames
-    except ValueError:  # a header
-        return False

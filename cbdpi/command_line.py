@@ -1,10 +1,13 @@
-"""``train.py``'s command line checked before Hydra creates anything (and before torch loads):
-each job's configuration composed with Hydra's Compose API and typed by the schema, its ranges
-checked, and for ``resume=`` the run it names; each failure one ``ConfigError`` line."""
+"""``train.py``'s command line checked before Hydra creates anything: each job's configuration
+composed with Hydra's Compose API and typed by the schema (before torch loads), its ranges
+checked, for ``resume=`` the run it names, then what building the run would refuse (the env, the
+device, the room for the buffer); each failure one ``ConfigError`` line. The one place bad input
+is refused: what passes here, Hydra starts, and a run refused later (a continuation's unreadable
+checkpoint) leaves nothing behind either, since a continuation's record is written by the run once
+it is built (``cbdpi.hydra_record``)."""
 
 from __future__ import annotations
 
-import itertools
 import os
 
 from omegaconf import DictConfig
@@ -12,15 +15,17 @@ from omegaconf.errors import OmegaConfBaseException
 
 from cbdpi.config import omegaconf_error_message, schema_type, validate_config, without_none
 from cbdpi.errors import ConfigError
-from cbdpi.run_dir import auto_resume_config, check_fresh_run_dir, check_resumable, resume_config
+from cbdpi.hydra_internals import parse_flags, sweep_jobs
+from cbdpi.resume import auto_resume_config, check_fresh_run_dir, check_resumable, resume_config
 
 
 def check_command_line(argv: list[str], config_dir: str, config_name: str = "config") -> None:
     """Everything about train.py's command line that can be checked without building anything,
     checked before Hydra creates a directory: the configuration of each job is composed with the
     Compose API, so OmegaConf rejects values of the wrong type against the schema; then the
-    ranges (``validate_config``) and, for ``resume=``, the run it names (``resume_config``, and
-    that it has a checkpoint and frames left). A ``ConfigError`` names the first setting at fault.
+    ranges (``validate_config``), for ``resume=`` the run it names (``resume_config``, and that it
+    has a checkpoint and frames left), and what building would refuse (``check_buildable``, once
+    per distinct env of a sweep). A ``ConfigError`` names the first setting at fault.
 
     Only errors about values are reported here; anything else (an unknown config group option, a
     malformed override, ``--cfg``/``--help``, ``-cp``/``-cd``) is left to Hydra itself."""
@@ -28,7 +33,7 @@ def check_command_line(argv: list[str], config_dir: str, config_name: str = "con
     from hydra.core.override_parser.overrides_parser import OverridesParser
     from hydra.errors import HydraException
 
-    args, _ = _hydra_flags().parse_known_args(argv)
+    args = parse_flags(argv)
     informational = args.help or args.hydra_help or args.cfg or args.info or args.shell_completion
     if informational or args.experimental_rerun or args.config_path or args.config_dir:
         return
@@ -40,42 +45,10 @@ def check_command_line(argv: list[str], config_dir: str, config_name: str = "con
         from cbdpi.study import check_seeds
 
         check_seeds(given["hydra.sweeper.seeds"])  # a study's seeds: checked before the sweeper starts
-    jobs = _sweep_jobs(overrides) if args.multirun else [args.overrides]
+    jobs = sweep_jobs(overrides) if args.multirun else [args.overrides]
     with initialize_config_dir(config_dir=config_dir, version_base="1.3", job_name="train"):
-        for job in jobs:
-            _check_job(compose, config_name, job, single_run=not args.multirun)
-
-
-def _hydra_flags():
-    """The flags of ``@hydra.main``'s command line that decide whether train.py's check applies
-    (Hydra's own parser is not public API; unknown flags are left for Hydra to judge)."""
-    import argparse
-
-    parser = argparse.ArgumentParser(add_help=False)
-    parser.add_argument("overrides", nargs="*")
-    for flags in (("--help", "-h"), ("--hydra-help",), ("--resolve",), ("--multirun", "-m")):
-        parser.add_argument(*flags, action="store_true")
-    parser.add_argument("--cfg", "-c")
-    parser.add_argument("--package", "-p")
-    parser.add_argument("--info", "-i", nargs="?", const="all")
-    parser.add_argument("--shell-completion", "-sc", action="store_true")
-    for flags in (("--config-path", "-cp"), ("--config-name", "-cn"), ("--config-dir", "-cd")):
-        parser.add_argument(*flags)
-    parser.add_argument("--experimental-rerun")
-    return parser
-
-
-def _sweep_jobs(overrides) -> list[list[str]]:
-    """Each job's overrides of a basic sweep: the cross product of the sweep overrides' values
-    (``critics=1,2 seed=0,1``: four jobs), as Hydra's basic sweeper forms them."""
-    choices = []
-    for override in overrides:
-        if override.is_sweep_override():
-            key = override.get_key_element()
-            choices.append([f"{key}={value}" for value in override.sweep_string_iterator()])
-        else:
-            choices.append([override.input_line])
-    return [list(job) for job in itertools.product(*choices)]
+        configs = [_check_job(compose, config_name, job, single_run=not args.multirun) for job in jobs]
+    _check_buildable([cfg for cfg in configs if cfg is not None])
 
 
 def command_line_values(overrides: list[str]) -> dict:
@@ -124,13 +97,14 @@ def _check_group_choices(given: dict) -> None:
             raise ConfigError(f"{setting}={value!r}: must be one of {options} (conf/{setting}/)")
 
 
-def _check_job(compose, config_name: str, overrides: list[str], single_run: bool = True) -> None:
+def _check_job(compose, config_name: str, overrides: list[str], single_run: bool = True) -> DictConfig | None:
+    """The job's configuration, checked (None where Hydra is to report what is wrong)."""
     from hydra.errors import HydraException
 
     try:
         cfg = compose_checked(compose, config_name, overrides)
     except HydraException:
-        return  # not about a value (e.g. an unknown env=...): Hydra reports it when it composes
+        return None  # not about a value (e.g. an unknown env=...): Hydra reports it when it composes
     if cfg.resume == "auto":
         validate_config(cfg)
         if single_run and (run_dir := command_line_values(overrides).get("hydra.run.dir")) is not None:
@@ -142,3 +116,17 @@ def _check_job(compose, config_name: str, overrides: list[str], single_run: bool
     elif single_run and (run_dir := command_line_values(overrides).get("hydra.run.dir")) is not None:
         check_fresh_run_dir(os.path.abspath(str(run_dir)))
     validate_config(cfg)
+    return cfg
+
+
+def _check_buildable(configs: list[DictConfig]) -> None:
+    from omegaconf import OmegaConf
+
+    from cbdpi.builders import check_buildable  # torch loads here: every value has been checked
+
+    checked = set()
+    for cfg in configs:
+        key = OmegaConf.to_yaml(OmegaConf.masked_copy(cfg, ["env", "device", "replay_buffer", "seed"]))
+        if key not in checked:
+            check_buildable(cfg)
+            checked.add(key)

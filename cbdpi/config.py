@@ -12,6 +12,7 @@ against it before torch loads (``cbdpi.command_line``).
 
 from __future__ import annotations
 
+import hashlib
 import re
 import typing
 from collections.abc import Mapping
@@ -44,6 +45,23 @@ from cbdpi.baselines.config import (
 from cbdpi.errors import ConfigError, require
 
 
+class Role(StrEnum):
+    """What a setting is to an experiment, declared once on its schema field (``role(...)``; a
+    section's role is its settings'; undeclared: ``EXPERIMENT``). Resuming, ``resume=auto`` and the
+    analysis's labels all read it (``setting_role``)."""
+
+    EXPERIMENT = "experiment"  # what the run measures: in its label, fixed for the run's life
+    FIXED = "fixed"  # fixed for the run's life, but not what it measures: the seed, the label
+    ADJUSTABLE = "adjustable"  # how long and on what the run runs, and how it is watched: may change on resume
+
+
+def role(kind: Role, **kwargs):
+    """A schema field of the role ``kind`` (``default`` or ``default_factory`` as ``field``'s)."""
+    if "default_factory" not in kwargs:
+        kwargs.setdefault("default", MISSING)
+    return field(metadata={"role": kind}, **kwargs)
+
+
 class LoggerBackend(StrEnum):  # logger.backend
     csv = "csv"
     wandb = "wandb"
@@ -68,7 +86,7 @@ class EnvConfig:
 
 @dataclass
 class CollectorConfig:
-    total_frames: int = MISSING
+    total_frames: int = role(Role.ADJUSTABLE)  # a resumed run may be extended
     frames_per_batch: int = MISSING
     init_random_frames: int = MISSING
     num_collectors: int = MISSING
@@ -78,8 +96,8 @@ class CollectorConfig:
 class ReplayBufferConfig:
     capacity: int = MISSING
     batch_size: int = MISSING
-    memmap: bool = MISSING
-    device: str = "cpu"  # cpu | auto (the run's device) | cuda | cuda:N
+    memmap: bool = role(Role.ADJUSTABLE)  # where the rows live, not what they are
+    device: str = role(Role.ADJUSTABLE, default="cpu")  # cpu | auto (the run's device) | cuda | cuda:N
 
 
 @dataclass
@@ -112,14 +130,15 @@ class CheckpointConfig:
 @dataclass
 class Config:
     algo: str = MISSING  # set by the algo group (conf/algo/)
-    label: str | None = None  # what the analysis calls the run (null: train.py fills in cbdpi.labels.run_label)
+    # what the analysis calls the run (null: train.py fills in cbdpi.labels.run_label)
+    label: str | None = role(Role.FIXED, default=None)
     critics: int = MISSING
-    seed: int = MISSING
-    compile: bool = MISSING
-    threads: int | None = None
-    device: str = MISSING
+    seed: int = role(Role.FIXED)  # one replicate of the experiment
+    compile: bool = role(Role.ADJUSTABLE)  # the same updates, compiled or not
+    threads: int | None = role(Role.ADJUSTABLE, default=None)
+    device: str = role(Role.ADJUSTABLE)
     precision: Precision = MISSING
-    resume: str | None = None
+    resume: str | None = role(Role.ADJUSTABLE, default=None)
     env: EnvConfig = field(default_factory=EnvConfig)
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     replay_buffer: ReplayBufferConfig = field(default_factory=ReplayBufferConfig)
@@ -129,9 +148,10 @@ class Config:
     loss: LossConfig = field(default_factory=LossConfig)
     actor: ActorConfig = field(default_factory=ActorConfig)
     vae: VAEConfig = field(default_factory=VAEConfig)
-    logger: LoggerConfig = field(default_factory=LoggerConfig)
-    eval: EvalConfig = field(default_factory=EvalConfig)
-    checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    # how the run is watched and saved: how often, with how many episodes, where it logs
+    logger: LoggerConfig = role(Role.ADJUSTABLE, default_factory=LoggerConfig)
+    eval: EvalConfig = role(Role.ADJUSTABLE, default_factory=EvalConfig)
+    checkpoint: CheckpointConfig = role(Role.ADJUSTABLE, default_factory=CheckpointConfig)
     # each baseline's section, set by its file in conf/algo/ (null for the others)
     sac: SACConfig | None = None
     tqc: TQCConfig | None = None
@@ -140,6 +160,67 @@ class Config:
 
 
 ConfigStore.instance().store(name="base_config", node=Config)
+
+
+def _output_subdir(resume, output_dir) -> str | None:
+    # Hydra's record of a run's command line (conf/config.yaml's hydra.output_subdir): .hydra/ for
+    # a run that starts; none for one that continues, whose own .hydra/ stays as it was and whose
+    # process records its continuation itself once it is built (cbdpi.hydra_record), so a
+    # continuation refused while building leaves its directory untouched
+    from cbdpi.checkpoint_layout import latest_checkpoint
+
+    continues = resume not in (None, "auto") or latest_checkpoint(str(output_dir)) is not None
+    return None if continues else ".hydra"
+
+
+# conf/config.yaml's resolvers: a resumed run's hydra.run.dir is the run's own directory; with
+# resume=auto, the directory Hydra gives the run (hydra.run.dir, or the sweep's job directory)
+OmegaConf.register_new_resolver(
+    "run_dir", lambda resume, fresh: fresh if resume in (None, "auto") else resume, replace=True
+)
+OmegaConf.register_new_resolver("output_subdir", _output_subdir, replace=True)
+# a short name for a set of overrides (an Optuna trial's directory)
+OmegaConf.register_new_resolver("digest", lambda text: hashlib.sha1(str(text).encode()).hexdigest()[:12], replace=True)
+
+# the roles of what a command line may set outside the schema: Hydra's own settings, and the grid
+# an experiment file (conf/experiment/) puts a run in, whose settings are that file's own
+OUTSIDE_SCHEMA_ROLES = {"hydra": Role.ADJUSTABLE, "experiment": Role.FIXED}
+
+
+def setting_key(override: str) -> str:
+    """The setting an override sets: ``+loss.rho=3`` -> ``loss.rho``."""
+    return override.split("=", 1)[0].lstrip("+~")
+
+
+def setting_role(setting: str) -> Role:
+    """The role of ``setting`` (``"loss.rho"``, ``"logger.wandb.group"``, ``"hydra/launcher"``, or
+    an override ``"+seed=3"``): the role declared on the nearest field of its path, else
+    ``EXPERIMENT``."""
+    parts = re.findall(r"[^.\[\]/]+", setting_key(setting))
+    if parts and parts[0] in OUTSIDE_SCHEMA_ROLES:
+        return OUTSIDE_SCHEMA_ROLES[parts[0]]
+    annotation = Config
+    for part in parts:
+        fields = getattr(without_none(annotation), "__dataclass_fields__", None)
+        if fields is None or part not in fields:
+            break
+        declared = fields[part].metadata.get("role")
+        if declared is not None:
+            return declared
+        annotation = typing.get_type_hints(without_none(annotation))[part]
+    return Role.EXPERIMENT
+
+
+def adjustable_settings(node=Config, prefix: str = "") -> list[str]:
+    """The settings a resumed run may change, as a user writes them (``logger.*`` for a section)."""
+    found = []
+    for name, spec in node.__dataclass_fields__.items():
+        annotation = without_none(typing.get_type_hints(node)[name])
+        if spec.metadata.get("role") == Role.ADJUSTABLE:
+            found.append(prefix + name + (".*" if hasattr(annotation, "__dataclass_fields__") else ""))
+        elif hasattr(annotation, "__dataclass_fields__"):
+            found += adjustable_settings(annotation, f"{prefix}{name}.")
+    return found
 
 
 def schema_type(setting: str):

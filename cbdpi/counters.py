@@ -6,20 +6,16 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 
 @dataclass
 class RunCounters:
-    """What a run has done so far; ``state_dict()`` goes into every checkpoint."""
+    """How far the run has got: what the run itself counts (its hooks count the rest)."""
 
     frames: int = 0  # env steps collected
-    last_log: int = 0  # the frame of the last train/ and perf/ scalars
     last_return: float = math.nan  # of the last finished training episode
-    last_eval: float = math.nan  # mean return of the last evaluation
-    eval_returns: list[list[float]] = field(default_factory=list)  # [frame, mean return] of each evaluation
-    seconds: float = 0.0  # training time up to the last checkpoint, over every process of the run
-    wandb_id: str | None = None  # the wandb run a resumed run continues
+    seconds: float = 0.0  # training time, over every process of the run, when the state was taken
 
     def state_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -184,15 +184,3 @@ def restore_env(env: EnvBase, state: dict) -> TensorDictBase:
             return env.reset()
     put(state["rng_now"])  # identical after the replay for deterministic envs; set it anyway
     return td
-
-
-def restore_collector_env(collector, env: EnvBase, state: dict | None) -> None:
-    """Put a resumed run's env back mid-episode where the collector steps from. The collector's
-    carrier is the tensordict it steps from; TorchRL itself would start a new episode on
-    ``load_state_dict``. Where the env cannot be replayed, the run goes on with a new episode and
-    says so in one warning line."""
-    carrier = getattr(collector, "_carrier", None)
-    if state is not None and carrier is not None:
-        carrier.update(restore_env(env, state))
-    else:
-        print("cbdpi: warning: this env cannot be restored mid-episode; resuming with a new episode", file=sys.stderr)

@@ -1,8 +1,8 @@
 """One row per ended training episode, as the run saw it: ``<run dir>/<logger.exp_name>/episodes.csv``
 with the env step it ended at, its return, its length, whether the env terminated it, and how it
-ended (``cbdpi.endings``). Beside the CSV logger's scalars, so that a resumed run's rewind
-(``cbdpi.checkpoint.rewind_csv_logs``) drops the rows past its checkpoint as it drops theirs; written
-whatever ``logger.backend`` is, since the analysis reads it."""
+ended (``cbdpi.endings``). Beside the CSV logger's scalars, and like them rewound to the checkpoint a
+continued run starts from (``cbdpi.log_files``); written whatever ``logger.backend`` is, since the
+analysis reads it."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from tensordict import TensorDictBase
 
 from cbdpi.endings import ending
 from cbdpi.hooks import Hook
+from cbdpi.log_files import rewind_csv
 
 EPISODES_FILE = "episodes.csv"
 COLUMNS = ("step", "return", "length", "terminated", "ending")
@@ -68,6 +69,10 @@ class EpisodeLog(Hook):
 
     def __init__(self, path: str):
         self.path = path
+
+    def on_start(self, run) -> None:
+        if run.resumed_from is not None:
+            rewind_csv(self.path, run.resumed_from)
 
     def after_batch(self, run, metrics: dict) -> None:
         if not run.ended_episodes:

@@ -11,7 +11,7 @@ class NonFiniteLossError(RuntimeError):
 
 class CheckpointWriteError(RuntimeError):
     """The disk refused a checkpoint (full, a file-size limit): the run stops, and the checkpoints
-    written before are intact (train.py exits with ``cbdpi.runtime.EXIT_WRITE_FAILED``)."""
+    written before are intact (train.py exits with ``cbdpi.process.EXIT_WRITE_FAILED``)."""
 
 
 def first_line(err: BaseException) -> str:

@@ -30,6 +30,15 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 EVAL_SEED_OFFSET = 10_000
 
 
+def evaluation_objective(eval_returns) -> float | None:
+    """The value a hyper-parameter study maximises: the mean of a run's evaluation returns, the
+    area under its evaluation curve per evaluation. It rewards learning early as well as
+    learning well (the sample efficiency the paper claims), and averages over several
+    evaluations, which one last evaluation would not. None where nothing was evaluated."""
+    values = [value for _, value in eval_returns if value is not None]
+    return sum(values) / len(values) if values else None
+
+
 class Episode(NamedTuple):
     total: float  # undiscounted return
     length: int  # steps
@@ -139,7 +148,7 @@ def evaluate_run(run_dir: str, episodes: int | None = None, threads: int | None 
     ``eval.episodes``) deterministic episodes from the run's evaluation start states, on the CPU.
     With the run's episode count, this is the evaluation the run logged at that checkpoint's frame
     (when one fell there)."""
-    from cbdpi.checkpoint import load_run_agent
+    from cbdpi.agent import restore_agent
     from cbdpi.errors import ConfigError
     from cbdpi.machine import tune_cpu
 
@@ -148,7 +157,8 @@ def evaluate_run(run_dir: str, episodes: int | None = None, threads: int | None 
     tune_cpu()
     if threads:
         torch.set_num_threads(threads)
-    cfg, actor, _, _, _, state = load_run_agent(run_dir)
+    agent, state = restore_agent(run_dir)
+    cfg, actor = agent.cfg, agent.actor
     episodes = cfg.eval.episodes if episodes is None else episodes
     played = evaluate_run_policy(cfg, actor, episodes)
     return {

@@ -8,7 +8,8 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from cbdpi.run_dir import CHECKPOINT_DIR, LOCK_FILE
+from cbdpi.checkpoint_layout import CHECKPOINT_DIR
+from cbdpi.run_lock import LOCK_FILE
 
 RESULT_SUFFIXES = (".csv", ".json", ".yaml", ".log")
 NOT_RESULTS = (CHECKPOINT_DIR, "replay_buffer", "wandb", LOCK_FILE, "optuna.db")

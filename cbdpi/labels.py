@@ -1,36 +1,23 @@
 """A run's label, what groups its seeds in the analysis: the ``label`` setting where an experiment
-file (or the command line) gives one, else ``algo`` followed by the command-line overrides that
-change what the run measures, sorted (not the seed, Hydra, logging, threads, compile, checkpoint
-or run-length settings): ``cbdpi``, ``cbdpi critics=16``, ``sac``. ``train.py`` fills it in before
-the run starts, so the run's ``config.yaml`` carries it. Free of torch."""
+file (or the command line) gives one, else ``algo`` followed by the command-line overrides of the
+settings that define the experiment (``cbdpi.config.Role.EXPERIMENT``), sorted: ``cbdpi``,
+``cbdpi critics=16``, ``sac``. The seed, the run's length and how it is run and watched are left
+out by their roles; ``env`` and ``algo`` are named apart (the env is a column of its own, the
+algo leads the label). ``train.py`` fills it in before the run starts, so the run's
+``config.yaml`` carries it. Free of torch."""
 
 from __future__ import annotations
 
 from collections.abc import Iterable
 
-# override keys (or key prefixes, ending in "." or "/") that do not change what a run measures
-IGNORED_OVERRIDES = (
-    "seed",
-    "env",
-    "algo",
-    "label",
-    "threads",
-    "compile",
-    "collector.total_frames",
-    "replay_buffer.memmap",
-    "hydra.",
-    "hydra/",
-    "logger.",
-    "checkpoint.",
-    "eval.interval",  # how often a run is measured, not what it learns
-    "resume",
-    "experiment",  # the grid a run belongs to (conf/experiment/): its cells' settings are overrides of their own
-)
+from cbdpi.config import Role, setting_key, setting_role
+
+NAMED_APART = ("env", "algo")
 
 
 def is_ignored(override: str) -> bool:
-    key = override.split("=", 1)[0].lstrip("+~")
-    return any(key == ig or (ig.endswith((".", "/")) and key.startswith(ig)) for ig in IGNORED_OVERRIDES)
+    """Whether an override leaves the label as it is."""
+    return setting_key(override) in NAMED_APART or setting_role(override) != Role.EXPERIMENT
 
 
 def _normalised(override: str) -> str:

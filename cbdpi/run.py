@@ -1,18 +1,22 @@
-"""One training run: ``Run(cfg, run_dir, resume)`` builds it (fresh, or restored from its last
-checkpoint), ``run()`` feeds the collector's batches to ``step`` until the frame budget or a stop
-signal, and ``finish()`` ends it and writes ``summary.json``. The loop owns collecting, storing
-and updating; evaluation, checkpoints, logging, the NaN guard and the progress line are the hooks
-of ``cbdpi.hooks``. ``train.py`` is the Hydra wiring around it; the algorithm itself is the
-updater's (``cbdpi/algo/updater.py``)."""
+"""One training run: ``Run(cfg, run_dir, resume)`` builds every part (envs, agent, updater,
+buffer, collector, hooks), then, continuing a run, restores them all from its newest checkpoint
+(``load_state_dict``); ``run()`` feeds the collector's batches to ``step`` until the frame budget,
+a stop signal or a non-finite parameter, ends the hooks and returns the run's summary. The run
+owns its state: ``state_dict()`` gathers each part's (learning, counters, collector, env, each
+hook's own) and is what a checkpoint holds. The loop owns collecting, storing and updating;
+evaluation, checkpoints, logging, the NaN guard and the progress line are the hooks of
+``cbdpi.hooks``. ``train.py`` is the Hydra wiring around it; the algorithm itself is the updater's
+(``cbdpi/algo/updater.py``)."""
 
 from __future__ import annotations
 
-import contextlib
+import dataclasses
+import json
 import logging
 import os
 import shutil
-import signal
 import sys
+from collections.abc import Sequence
 
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
@@ -21,30 +25,37 @@ from tqdm.contrib.logging import logging_redirect_tqdm
 from cbdpi.agent import prepare_process
 from cbdpi.baselines.config import BASELINE_SECTIONS
 from cbdpi.builders import (
-    make_agent,
+    make_actor_and_loss,
     make_collector,
     make_env,
-    make_logger,
     make_replay_buffer,
     make_updater,
     resolve_device,
 )
-from cbdpi.checkpoint import restore_learning, rewind_csv_logs, rng_state, set_rng_state
+from cbdpi.checkpoint import another_configuration, read_checkpoint, rng_state, set_aside, set_rng_state
+from cbdpi.checkpoint_layout import latest_checkpoint
+from cbdpi.collector_state import collector_progress, restore_collector_env, restore_collector_progress
 from cbdpi.counters import RunCounters, TrainingClock, learning_begun
-from cbdpi.env_state import restore_collector_env
-from cbdpi.episode_log import EPISODES_FILE, EpisodeLog, ended_episodes, episode_scalars
+from cbdpi.env_state import env_state
+from cbdpi.episode_log import ended_episodes, episode_scalars
 from cbdpi.errors import CheckpointWriteError, NonFiniteLossError
-from cbdpi.hooks import Checkpoints, Evaluation, Logging, NonFiniteGuard, Progress, Summary, TrainScalars
-from cbdpi.run_dir import finished_error, latest_checkpoint, run_lock
-from cbdpi.runtime import EXIT_STOPPED, StopRequest, code_version
+from cbdpi.hooks import SUMMARY_FILE, Evaluation, Hook, run_hooks
+from cbdpi.process import StopRequest, code_version
+from cbdpi.resume import continue_command, finished_error, finished_frames
+from cbdpi.run_lock import run_lock
 
 log = logging.getLogger("cbdpi")
 
 
-def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
-    """Build the run, train it to ``collector.total_frames`` (or a stop signal); its summary."""
-    with run_lock(run_dir, f"resume={run_dir!r}" if resume else f"hydra.run.dir={run_dir!r}"):
-        return Run(cfg, run_dir, resume).run()
+def train(cfg: DictConfig, run_dir: str, resume: bool = False, hooks: Sequence[Hook] = ()) -> dict:
+    """Build the run, train it to ``collector.total_frames`` (or a stop signal); its summary.
+    ``hooks``: more hooks, after the run's own."""
+    setting = f"resume={run_dir!r}" if resume else f"hydra.run.dir={run_dir!r}"
+    with run_lock(run_dir, setting):
+        total = cfg.collector.total_frames
+        if resume and (frames := finished_frames(run_dir, total)) is not None:
+            raise finished_error(run_dir, frames, total)
+        return Run(cfg, run_dir, resume, hooks).run()
 
 
 def describe(cfg: DictConfig, device, compiled: bool, frames: int, code: str | None) -> str:
@@ -59,62 +70,81 @@ def describe(cfg: DictConfig, device, compiled: bool, frames: int, code: str | N
 
 
 class Run:
-    """A run's parts (envs, agent, updater, buffer, collector, logger), counters and hooks."""
+    """A run's parts (envs, agent, updater, buffer, collector), counters and hooks, and the loop."""
 
-    def __init__(self, cfg: DictConfig, run_dir: str, resume: bool = False):
+    def __init__(self, cfg: DictConfig, run_dir: str, resume: bool = False, hooks: Sequence[Hook] = ()):
         prepare_process(cfg)  # train.py's checks and seeding, shared with make_cbdpi
         self.cfg, self.run_dir = cfg, run_dir
         self.device = resolve_device(cfg.device)
         self.env = make_env(cfg.env, cfg.seed)
-        self.actor, self.loss = make_agent(cfg, self.env, self.device)
+        self.actor, self.loss = make_actor_and_loss(cfg, self.env, self.device)
         self.updater = make_updater(cfg, self.loss)
         self.replay_buffer = make_replay_buffer(cfg, run_dir, self.env, self.device)
-        self.counters = RunCounters()
-        saved = self._restore() if resume else None  # restores the counters too
-        self.collector = make_collector(cfg, self.env, self.actor, self.counters.frames, self.device)
-        if saved is not None:
-            restore_collector_env(self.collector, self.env, saved["env"])
-            rewind_csv_logs(os.path.join(run_dir, cfg.logger.exp_name), saved["frames"])
-            # the stop's summary says how far the stopped process got; from here the logs, rewound
-            # to the checkpoint, are the record, and this process's end writes the next summary
-            with contextlib.suppress(FileNotFoundError):
-                os.remove(os.path.join(run_dir, "summary.json"))
-        logger = make_logger(cfg, run_dir, self.counters.wandb_id, saved["frames"] if saved is not None else None)
-        if cfg.logger.backend == "wandb":
-            self.counters.wandb_id = logger.experiment.id
-        if saved is not None:
-            set_rng_state(saved["rng"])  # last: building everything above drew random numbers
-        OmegaConf.save(cfg, os.path.join(run_dir, "config.yaml"), resolve=True)
-        compiled = bool(getattr(self.loss, "compiled", getattr(self.updater, "compiled", False)))
-        self.clock = TrainingClock(self.counters.frames, self.counters.seconds)
-        self.batch_frames, self.update_metrics, self.interrupted = cfg.collector.frames_per_batch, {}, False
-        self.ended_episodes: list[dict] = []  # the episodes the last batch ended (cbdpi.episode_log)
-        self.guard, self.checkpoints = NonFiniteGuard(), Checkpoints(cfg.checkpoint.interval, cfg.checkpoint.keep)
-        self.logging, self.summary = Logging(logger), Summary()
-        self.progress = Progress(cfg.collector.total_frames, self.counters.frames, cfg.logger.log_interval, compiled)
-        self.hooks = [
-            self.guard,
-            TrainScalars(cfg.logger.log_interval),
-            Evaluation(cfg.eval.interval, cfg.eval.episodes),
-            self.logging,  # after the hooks that make scalars
-            EpisodeLog(os.path.join(run_dir, cfg.logger.exp_name, EPISODES_FILE)),  # rewound with the CSV logs
-            self.checkpoints,
-            self.progress,  # its line shows this batch's evaluation
-            self.summary,  # last: it reads what the others did at the end
-        ]
+        self.collector = make_collector(cfg, self.env, self.actor, self.device)
+        self.compiled = bool(getattr(self.loss, "compiled", getattr(self.updater, "compiled", False)))
+        self.counters, self.clock = RunCounters(), TrainingClock(0, 0.0)
+        self.evaluation = Evaluation(cfg.eval.interval, cfg.eval.episodes)  # its returns are the run's result
+        self.hooks = [*run_hooks(cfg, run_dir, self.compiled, self.evaluation), *hooks]
         self.stop, self.code_version = StopRequest(), code_version()
-        what = describe(cfg, self.device, compiled, self.counters.frames, self.code_version)
+        self.batch_frames, self.update_metrics = cfg.collector.frames_per_batch, {}
+        self.ended_episodes: list[dict] = []  # the episodes the last batch ended (cbdpi.episode_log)
+        self.interrupted, self.failure = False, None  # stopped by a signal; a NonFiniteLossError
+        self.resumed_from: int | None = None  # the frame of the checkpoint this process continues from
+        if resume:
+            self._resume()
+        OmegaConf.save(cfg, os.path.join(run_dir, "config.yaml"), resolve=True)
+        what = describe(cfg, self.device, self.compiled, self.counters.frames, self.code_version)
         log.info("%s %s: %s", "resuming" if resume else "starting", run_dir, what)
 
-    def _restore(self) -> dict:
-        cfg, run_dir = self.cfg, self.run_dir
-        if cfg.replay_buffer.memmap:  # the killed run's live buffer files: the checkpoint's copy wins
-            shutil.rmtree(os.path.join(run_dir, "replay_buffer"), ignore_errors=True)
-        saved = restore_learning(run_dir, self.loss, self.updater, self.replay_buffer, resuming=True)
-        if saved["frames"] >= cfg.collector.total_frames:
-            raise finished_error(run_dir, saved["frames"], cfg.collector.total_frames)
-        self.counters = RunCounters.from_state_dict(saved["progress"])
-        return saved
+    def _resume(self) -> None:
+        setting = f"resume={self.run_dir!r}"
+        if self.cfg.replay_buffer.memmap:  # the killed run's live buffer files: the checkpoint's copy wins
+            shutil.rmtree(os.path.join(self.run_dir, "replay_buffer"), ignore_errors=True)
+        folder, state, unusable = read_checkpoint(self.run_dir, self.replay_buffer, setting, resuming=True)
+        try:
+            self.load_state_dict(state)
+        except (KeyError, RuntimeError, ValueError) as err:  # missing or unexpected keys, other shapes
+            raise another_configuration(setting, folder, err) from None
+        set_aside(folder, unusable)
+
+    def learning_state(self) -> dict:
+        return {"loss": self.loss.state_dict(), "updater": self.updater.state_dict(), "rng": rng_state()}
+
+    def load_learning_state(self, state: dict) -> None:
+        self.loss.load_state_dict(state["loss"])
+        self.updater.load_state_dict(state["updater"])
+        set_rng_state(state["rng"])
+
+    def state_dict(self) -> dict:
+        """Everything the run needs to continue exactly: what a checkpoint holds (with the replay
+        buffer, which ``cbdpi.checkpoint`` writes beside it)."""
+        counters = dataclasses.replace(self.counters, seconds=self.clock.seconds())
+        return {
+            **self.learning_state(),
+            "frames": counters.frames,
+            "progress": counters.state_dict(),
+            "hooks": {hook.name: hook.state_dict() for hook in self.hooks if hook.name},
+            "collector": collector_progress(self.collector),
+            "env": env_state(self.env),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore a freshly built run to ``state`` (``state_dict()``'s, or a checkpoint's of an
+        older layout, whose counters held what the hooks count now)."""
+        self.loss.load_state_dict(state["loss"])
+        self.updater.load_state_dict(state["updater"])
+        self.counters = RunCounters.from_state_dict(state["progress"])
+        self.clock = TrainingClock(self.counters.frames, self.counters.seconds)
+        hook_states = state.get("hooks") or _hook_states_of_older_layout(state["progress"])
+        for hook in self.hooks:
+            if hook.name:
+                hook.load_state_dict(hook_states.get(hook.name, {}))
+        frames = state["frames"]
+        progress = state.get("collector") or {"frames": frames, "iter": frames // self.cfg.collector.frames_per_batch}
+        restore_collector_progress(self.collector, progress)
+        restore_collector_env(self.collector, self.env, state["env"])
+        self.resumed_from = frames
+        set_rng_state(state["rng"])  # last: building and restoring drew random numbers
 
     @property
     def learning(self) -> bool:
@@ -122,9 +152,6 @@ class Run:
         return learning_begun(
             self.counters.frames, len(self.replay_buffer), cfg.collector.init_random_frames, self.updater.batch_size
         )
-
-    def learning_state(self) -> dict:
-        return {"loss": self.loss.state_dict(), "updater": self.updater.state_dict(), "rng": rng_state()}
 
     def step(self, data: TensorDictBase) -> dict:
         """One collector batch: store it, update (once learning has begun), then the hooks.
@@ -152,10 +179,36 @@ class Run:
         return metrics
 
     def run(self) -> dict:
-        """Train until ``collector.total_frames`` or a stop signal, then ``finish()``."""
-        self.clock.restart(self.counters.frames)
+        """Train until ``collector.total_frames``, a stop signal or a non-finite parameter, then
+        end the hooks (a final evaluation and checkpoint, each unless just done, then
+        ``summary.json``); the summary."""
         try:
-            with self.stop, logging_redirect_tqdm():  # log lines print above the bar, not through it
+            self._collect()
+            metrics = {}
+            for hook in self.hooks:
+                hook.at_end(self, metrics)
+        except KeyboardInterrupt:  # a second signal: stop now, mid-update, keeping the last checkpoint
+            self._stopped_without_checkpoint("without a new checkpoint; the last one is kept")
+            raise
+        except CheckpointWriteError as err:
+            then = "then continue with: " + continue_command(self.cfg, self.run_dir)
+            if latest_checkpoint(self.run_dir) is None:  # nothing to continue from
+                then = "then run the same command again"
+            raise CheckpointWriteError(f"{err}; make room (or raise the file-size limit), {then}") from None
+        finally:
+            self.close()
+        if self.failure is not None:
+            where = latest_checkpoint(self.run_dir)
+            raise NonFiniteLossError(f"{self.failure}; the last good state is saved in {where}") from None
+        with open(os.path.join(self.run_dir, SUMMARY_FILE)) as f:
+            return json.load(f)
+
+    def _collect(self) -> None:
+        with self.stop, logging_redirect_tqdm():  # log lines print above the bar, not through it
+            for hook in self.hooks:
+                hook.on_start(self)
+            self.clock.restart(self.counters.frames)
+            try:
                 for data in self.collector:
                     self.step(data)
                     if self.stop.signal is not None:
@@ -164,67 +217,32 @@ class Run:
                             f"cbdpi: interrupted at frame {self.counters.frames}: saving a checkpoint", file=sys.stderr
                         )
                         break
-        except KeyboardInterrupt:  # a second signal: stop now, mid-update, keeping the last checkpoint
-            self._stopped_without_checkpoint("without a new checkpoint; the last one is kept")
-            raise
-        except CheckpointWriteError as err:
-            self.close()
-            raise self._write_failed(err) from None
-        except NonFiniteLossError as err:
-            # the state from before the update that produced the NaN/inf, so nothing good is lost
-            folder = self.checkpoints.save(self, self.guard.last_good)
-            self.close()
-            raise NonFiniteLossError(f"{err}; the last good state is saved in {folder}") from None
-        except Exception:
-            if self.stop.signal is None:
-                raise
-            # Ctrl-C reaches the whole process group: it also kills the C++ compiler torch.compile
-            # runs during the first updates, which fails that update. Stop as a second signal would.
-            self._stopped_without_checkpoint("while compiling: no new checkpoint")
-            raise KeyboardInterrupt from None
-        finally:
-            self.progress.close()
-            self.collector.shutdown()
-        return self.finish()
+            except NonFiniteLossError as err:  # the guard puts the last good state back at the end
+                self.failure = err
+            except Exception:
+                if self.stop.signal is None:
+                    raise
+                # Ctrl-C reaches the whole process group: it also kills the C++ compiler
+                # torch.compile runs during the first updates, which fails that update. Stop as
+                # a second signal would.
+                self._stopped_without_checkpoint("while compiling: no new checkpoint")
+                raise KeyboardInterrupt from None
 
-    def _continue_with(self) -> str:
-        return "the same command" if self.cfg.resume == "auto" else f"python train.py resume={self.run_dir}"
-
-    def _write_failed(self, err: CheckpointWriteError) -> CheckpointWriteError:
-        then = "then continue with: " + self._continue_with()
-        if latest_checkpoint(self.run_dir) is None:  # nothing to continue from
-            then = "then run the same command again"
-        return CheckpointWriteError(f"{err}; make room (or raise the file-size limit), {then}")
+    def close(self) -> None:
+        """Shut the collector down (after the end's checkpoint, which holds its progress), then
+        the hooks (the logger's run, the progress bar)."""
+        self.collector.shutdown()
+        for hook in self.hooks:
+            hook.close()
 
     def _stopped_without_checkpoint(self, how: str) -> None:
         print(f"cbdpi: stopped at frame {self.counters.frames} {how}", file=sys.stderr)
-        self.close()
 
-    def finish(self) -> dict:
-        """The hooks' ends (a final evaluation and checkpoint, each unless just done, then
-        ``summary.json``); the summary."""
-        metrics = {}
-        try:
-            for hook in self.hooks:
-                hook.at_end(self, metrics)
-        except CheckpointWriteError as err:
-            self.close()
-            raise self._write_failed(err) from None
-        counters, summary = self.counters, self.summary.written
-        self.close()
-        if self.interrupted:
-            how = self._continue_with()
-            name = signal.Signals(self.stop.signal).name
-            log.info(
-                "stopped by %s at frame %d with a checkpoint (exit status %d); continue with: %s",
-                *(name, counters.frames, EXIT_STOPPED, how),
-            )
-        else:
-            log.info(
-                "finished: %d frames, %d updates, %.0f s; last evaluation return %.1f",
-                *(counters.frames, self.updater.num_updates, counters.seconds, counters.last_eval),
-            )
-        return summary
 
-    def close(self) -> None:
-        self.logging.close()
+def _hook_states_of_older_layout(progress: dict) -> dict:
+    """What a checkpoint whose counters held everything says of each hook's count."""
+    return {
+        "train_scalars": {"last_log": progress.get("last_log", 0)},
+        "evaluation": {"returns": progress.get("eval_returns", [])},
+        "logger": {"wandb_id": progress.get("wandb_id")},
+    }

@@ -95,12 +95,11 @@ checkpoint:
   keep: 2                # checkpoints kept: a newest one that fails its digest falls back to the one before
 
 hydra:
-  callbacks:
-    note_new_directories:  # so that a run rejected at start removes the directories Hydra made for it
-      _target_: cbdpi.run_dir.NoteNewDirectories
-  run:  # a resumed run continues in its own directory (train.py's resolvers)
+  run:  # a resumed run continues in its own directory (cbdpi.config's resolvers)
     dir: ${run_dir:${resume},outputs/${env.name}/${now:%Y-%m-%d_%H-%M-%S}}
-  output_subdir: ${hydra_subdir:${resume},${now:%Y-%m-%d_%H-%M-%S},${hydra.runtime.output_dir}}
+  # .hydra/ for a run that starts; a continuation's record is .hydra/resume-<time>/, written by
+  # the run once it is built
+  output_subdir: ${output_subdir:${resume},${hydra.runtime.output_dir}}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}   # each job's overrides: <subdir>/.hydra/overrides.yaml

@@ -14,9 +14,9 @@ from tensordict import TensorDict
 from cbdpi import endings
 from cbdpi.analysis.report import falls_after
 from cbdpi.analysis.runs import load_run
-from cbdpi.checkpoint import rewind_csv_logs
 from cbdpi.counters import RunCounters
 from cbdpi.episode_log import EPISODES_FILE, EpisodeLog
+from cbdpi.log_files import rewind_csv_logs
 from cbdpi.run import Run
 
 WALKER = "BipedalWalker-v3"

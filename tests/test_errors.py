@@ -9,12 +9,14 @@ from omegaconf import OmegaConf
 from torchrl.envs import GymEnv, Transform, TransformedEnv
 
 from cbdpi.checkpoint import read_state
+from cbdpi.checkpoint_layout import CHECKPOINT_DIR, LATEST, latest_checkpoint
 from cbdpi.command_line import check_command_line, compose_checked
 from cbdpi.config import ALGOS, validate_config
 from cbdpi.errors import ConfigError, NonFiniteLossError
 from cbdpi.hooks import NonFiniteGuard
+from cbdpi.resume import resume_config
 from cbdpi.run import train
-from cbdpi.run_dir import CHECKPOINT_DIR, LATEST, latest_checkpoint, resume_config, run_lock
+from cbdpi.run_lock import run_lock
 from conftest import ROOT, compose_config, run_train
 from conftest import TINY as TINY_RUN
 from train import CONFIG_DIR

@@ -12,8 +12,8 @@ import pytest
 import yaml
 from omegaconf import OmegaConf
 
+from cbdpi.checkpoint_layout import latest_checkpoint
 from cbdpi.config import validate_config
-from cbdpi.run_dir import latest_checkpoint
 from conftest import ROOT, TINY, compose_config, run_train, train_command, train_env
 
 EXPERIMENTS = sorted(p.stem for p in (ROOT / "conf" / "experiment").glob("*.yaml"))

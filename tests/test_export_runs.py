@@ -4,7 +4,7 @@ import subprocess
 import sys
 
 from cbdpi.checkpoint import save_checkpoint
-from cbdpi.run_dir import run_lock
+from cbdpi.run_lock import run_lock
 from conftest import ROOT
 
 

@@ -19,10 +19,10 @@ import pytest
 import torch
 
 from cbdpi.checkpoint import DIGEST_FILE, STATE_FILE, load_checkpoint, save_checkpoint
+from cbdpi.checkpoint_layout import CHECKPOINT_DIR, LATEST, latest_checkpoint
 from cbdpi.errors import CheckpointWriteError, ConfigError, NonFiniteLossError
+from cbdpi.process import EXIT_WRITE_FAILED
 from cbdpi.run import Run, train
-from cbdpi.run_dir import CHECKPOINT_DIR, LATEST, latest_checkpoint
-from cbdpi.runtime import EXIT_WRITE_FAILED
 from conftest import ROOT, TINY, compose_config, train_command, train_env
 
 PENDULUM = ["env=Pendulum-v1", *TINY, "eval.interval=0", "logger.backend=none"]

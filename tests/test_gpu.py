@@ -63,8 +63,8 @@ def _run(tmp_path, name, extra=()):
 @pytest.mark.gpu
 @needs_cuda
 def test_a_cuda_run_resumes_exactly(tmp_path):
+    from cbdpi.resume import resume_config
     from cbdpi.run import train
-    from cbdpi.run_dir import resume_config
 
     _, straight = _run(tmp_path, "straight")
     stopped, _ = _run(tmp_path, "stopped", ["collector.total_frames=40"])

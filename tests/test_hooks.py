@@ -1,5 +1,5 @@
 """The run's hooks, each alone with a stand-in run: when they act, what they write, the progress
-line's ETA and its at-least-once-a-minute line, and the counters a checkpoint saves."""
+line's ETA and its at-least-once-a-minute line, and what each counts and a checkpoint saves."""
 
 from __future__ import annotations
 
@@ -12,7 +12,8 @@ import torch
 
 from cbdpi import hooks
 from cbdpi.counters import RunCounters, TrainingClock, learning_begun
-from cbdpi.hooks import Checkpoints, Evaluation, Logging, Progress, TrainScalars, due
+from cbdpi.hooks import Checkpoints, Evaluation, Progress, ScalarLogger, TrainScalars, due
+from cbdpi.run import _hook_states_of_older_layout
 
 
 class FakeClock:
@@ -40,6 +41,8 @@ def stand_in_run(frames=0, updates=0, learning=True):
         batch_frames=1,
         update_metrics={"loss_critic": torch.tensor(0.5)},
         interrupted=False,
+        failure=None,
+        resumed_from=None,
     )
 
 
@@ -51,7 +54,8 @@ def test_due_is_true_for_the_batch_that_crosses_a_multiple_of_the_interval():
 
 def test_progress_eta_is_the_rate_since_updates_began_and_a_line_comes_every_minute(clock, caplog):
     run = stand_in_run()
-    progress = Progress(total_frames=10_000, frames=0, interval=1000, compiled=False)
+    progress = Progress(total_frames=10_000, interval=1000, compiled=False)
+    progress.on_start(run)
     caplog.set_level(logging.INFO, logger="cbdpi")
     for frame in range(1, 1001):  # the warm-up: 1000 random frames in 10 s
         clock.now += 0.01
@@ -86,11 +90,15 @@ def test_train_scalars_wait_for_learning_and_the_log_interval(clock):
     clock.now += 5.0
     scalars.after_batch(run, metrics)
     assert metrics["train/loss_critic"] == 0.5 and metrics["train/updates"] == 10
-    assert metrics["perf/env_steps_per_s"] == pytest.approx(50 / 5.0) and run.counters.last_log == 100
+    assert metrics["perf/env_steps_per_s"] == pytest.approx(50 / 5.0) and scalars.state_dict() == {"last_log": 100}
     metrics = {}
     run.counters.frames = 150
     scalars.after_batch(run, metrics)
     assert metrics == {}  # 50 frames since the last: not yet
+    continued = TrainScalars(interval=100)
+    continued.load_state_dict(scalars.state_dict())
+    continued.after_batch(run, metrics)
+    assert metrics == {}  # a continued run counts from the checkpoint's last log, not from 0
 
 
 def test_evaluation_on_its_interval_and_at_the_end_unless_just_done(monkeypatch):
@@ -98,7 +106,7 @@ def test_evaluation_on_its_interval_and_at_the_end_unless_just_done(monkeypatch)
 
     def fake_evaluate(self, run):
         calls.append(run.counters.frames)
-        run.counters.eval_returns.append([run.counters.frames, -1.0])
+        self.returns.append([run.counters.frames, -1.0])
         return {"eval/return": -1.0}
 
     monkeypatch.setattr(Evaluation, "evaluate", fake_evaluate)
@@ -114,6 +122,13 @@ def test_evaluation_on_its_interval_and_at_the_end_unless_just_done(monkeypatch)
     run.counters.frames, run.interrupted = 8, True
     evaluation.at_end(run, {})
     assert calls == [3, 6, 7]  # a stopped run is not evaluated on the way out
+    run.interrupted, run.failure = False, RuntimeError("a NaN")
+    evaluation.at_end(run, {})
+    assert calls == [3, 6, 7]  # nor a failed one
+    continued = Evaluation(interval=3, episodes=1)
+    continued.load_state_dict(evaluation.state_dict())
+    assert continued.returns == [[3, -1.0], [6, -1.0], [7, -1.0]] and continued.last == -1.0
+    assert math.isnan(Evaluation(interval=3, episodes=1).last)
 
 
 def test_checkpoints_on_their_interval_and_once_at_the_end(monkeypatch):
@@ -121,36 +136,50 @@ def test_checkpoints_on_their_interval_and_once_at_the_end(monkeypatch):
     monkeypatch.setattr(
         "cbdpi.hooks.save_checkpoint", lambda run_dir, state, buffer, keep: saved.append(state["frames"])
     )
-    monkeypatch.setattr("cbdpi.hooks.env_state", lambda env: {})
-    run, checkpoints = stand_in_run(), Checkpoints(interval=4)
-    run.run_dir, run.env, run.replay_buffer, run.learning_state = None, None, None, dict
+    run, evaluation = stand_in_run(), Evaluation(interval=0, episodes=1)
+    checkpoints = Checkpoints(interval=4, evaluation=evaluation)
+    run.run_dir, run.replay_buffer = None, None
+    run.state_dict = lambda: {"frames": run.counters.frames}
     for frame in range(1, 9):
         run.counters.frames = frame
         checkpoints.after_batch(run, {})
     checkpoints.at_end(run, {})
     assert saved == [4, 8]  # not twice for frame 8
-    run.counters.eval_returns.append([8, 1.0])  # the final evaluation, after the save at 8
+    evaluation.returns.append([8, 1.0])  # the final evaluation, after the save at 8
     checkpoints.at_end(run, {})
-    assert saved == [4, 8, 8]  # it changed the counters: saved again
+    assert saved == [4, 8, 8]  # it changed the run's state: saved again
     checkpoints.at_end(run, {})
     assert saved == [4, 8, 8]
 
 
-def test_logging_writes_each_scalar_at_the_run_frame():
-    written = []
+def test_the_logger_opens_at_the_start_and_writes_each_scalar_at_the_run_frame():
+    written, opened = [], []
     logger = SimpleNamespace(log_scalar=lambda key, value, step: written.append((key, value, step)))
     run = stand_in_run(frames=42)
-    Logging(logger).after_batch(run, {"eval/return": 3.0, "train/updates": 7})
+    scalar_logger = ScalarLogger(lambda wandb_id, resume_frames: opened.append((wandb_id, resume_frames)) or logger)
+    scalar_logger.load_state_dict({"wandb_id": "abc"})
+    run.resumed_from = 40
+    scalar_logger.on_start(run)
+    assert opened == [("abc", 40)]  # a continued run's logger goes on with its wandb run, from its checkpoint
+    scalar_logger.after_batch(run, {"eval/return": 3.0, "train/updates": 7})
     assert written == [("eval/return", 3.0, 42), ("train/updates", 7, 42)]
-    Logging(None).after_batch(run, {"eval/return": 3.0})  # logger.backend=none: nothing to write to
+    nothing = ScalarLogger(lambda wandb_id, resume_frames: None)  # logger.backend=none: nothing to write to
+    nothing.on_start(run)
+    nothing.after_batch(run, {"eval/return": 3.0})
 
 
-def test_counters_round_trip_and_read_a_checkpoint_of_an_older_layout():
-    counters = RunCounters(frames=5, last_eval=-3.0, eval_returns=[[5, -3.0]], seconds=1.5, wandb_id="abc")
+def test_counters_round_trip_and_a_checkpoint_of_an_older_layout_gives_each_hook_its_count():
+    counters = RunCounters(frames=5, last_return=-3.0, seconds=1.5)
     assert RunCounters.from_state_dict(counters.state_dict()) == counters
-    older = {"frames": 9, "last_log": 8, "last_return": -1.0, "last_eval": -2.0, "eval_returns": [], "seconds": 3.0}
-    restored = RunCounters.from_state_dict({**older, "retired_key": 1})
-    assert restored.frames == 9 and restored.wandb_id is None and math.isnan(RunCounters().last_eval)
+    older = {"frames": 9, "last_log": 8, "last_return": -1.0, "last_eval": -2.0, "eval_returns": [[9, -2.0]]}
+    restored = RunCounters.from_state_dict({**older, "seconds": 3.0, "wandb_id": "abc"})
+    assert (restored.frames, restored.last_return, restored.seconds) == (9, -1.0, 3.0)
+    states = _hook_states_of_older_layout({**older, "wandb_id": "abc"})
+    assert states == {
+        "train_scalars": {"last_log": 8},
+        "evaluation": {"returns": [[9, -2.0]]},
+        "logger": {"wandb_id": "abc"},
+    }
 
 
 def test_learning_begins_after_the_warm_up_once_a_batch_is_stored():

@@ -11,11 +11,12 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from cbdpi.checkpoint import read_state, rewind_csv_logs, save_checkpoint
+from cbdpi.checkpoint import read_state, save_checkpoint
+from cbdpi.checkpoint_layout import latest_checkpoint
 from cbdpi.env_state import EpisodeReplay
+from cbdpi.log_files import rewind_csv_logs
+from cbdpi.process import EXIT_STOPPED
 from cbdpi.run import train
-from cbdpi.run_dir import latest_checkpoint
-from cbdpi.runtime import EXIT_STOPPED
 from conftest import compose_config, run_train, train_command, train_env
 
 pytestmark = pytest.mark.slow  # full runs, killed and resumed
@@ -68,7 +69,7 @@ def _assert_same_learning_state(a: dict, b: dict):
     for key in a["loss"]:
         assert torch.equal(a["loss"][key], b["loss"][key]), key
     assert torch.equal(a["rng"]["torch"], b["rng"]["torch"])
-    assert a["progress"]["eval_returns"] == b["progress"]["eval_returns"]
+    assert a["hooks"]["evaluation"]["returns"] == b["hooks"]["evaluation"]["returns"]
 
 
 @pytest.fixture(scope="module")

@@ -12,10 +12,11 @@ import torch
 from omegaconf import OmegaConf
 
 from cbdpi.builders import make_env, resolve_device
+from cbdpi.checkpoint_layout import latest_checkpoint
 from cbdpi.env_state import env_state, restore_env
 from cbdpi.errors import ConfigError
 from cbdpi.run import train
-from cbdpi.run_dir import latest_checkpoint, running_pid
+from cbdpi.run_lock import running_pid
 from conftest import TINY as TINY_RUN
 from conftest import compose_config, run_train, train_command, train_env
 

@@ -10,10 +10,10 @@ import pytest
 from omegaconf import OmegaConf
 
 from cbdpi.builders import check_action_spec
+from cbdpi.checkpoint_layout import latest_checkpoint
 from cbdpi.errors import ConfigError
 from cbdpi.machine import compile_available
-from cbdpi.run_dir import latest_checkpoint
-from cbdpi.runtime import EXIT_STOPPED, StopRequest
+from cbdpi.process import EXIT_STOPPED, StopRequest
 from conftest import ROOT, TINY, compose_config, run_train, train_command, train_env
 
 pytestmark = pytest.mark.slow  # train.py end to end, in subprocesses

@@ -16,7 +16,7 @@ the references, figures of six labels in order).
 
 An interval is a 95% CI only from 5 seeds on; with 2-4 seeds a cell gives the IQM and the range
 of the seeds' own values (an IQM of 3 seeds trims none: it is their mean; of 4, the mean of the
-middle two). A run scores at a step only if it was evaluated there or around it (``Run.value_at``):
+middle two). A run scores at a step only if it was evaluated there or around it (``RunRecord.value_at``):
 every cell names its number of seeds.
 """
 
@@ -36,7 +36,7 @@ from cbdpi.analysis.runs import (
     FROM_BATCH_MEANS,
     RUNS_FILE,
     NoRunsError,
-    Run,
+    RunRecord,
     load_runs,
 )
 from cbdpi.endings import FALL_RETURN_MAX
@@ -63,7 +63,7 @@ def _rliable():
 # ------------------------------------------------------------------ statistics
 
 
-def scores_at(runs: Sequence[Run], step: float) -> np.ndarray:
+def scores_at(runs: Sequence[RunRecord], step: float) -> np.ndarray:
     """(runs with a score at ``step``, 1 task) evaluation returns, rliable's layout."""
     values = [v for v in (run.value_at(step) for run in runs) if v is not None]
     return np.asarray(values, dtype=float).reshape(-1, 1)
@@ -112,14 +112,16 @@ def band(scores: np.ndarray, reps: int = REPS) -> tuple[float, float, float]:
     return iqm(scores), float(scores.min()), float(scores.max())
 
 
-def paired_scores(x_runs: Sequence[Run], y_runs: Sequence[Run], step: float) -> tuple[np.ndarray, np.ndarray] | None:
+def paired_scores(
+    x_runs: Sequence[RunRecord], y_runs: Sequence[RunRecord], step: float
+) -> tuple[np.ndarray, np.ndarray] | None:
     """The scores at ``step`` of the seeds both groups have, row i of each the same seed (two
     empty arrays where they share none); None where a run's seed is unknown or a group has a seed
     twice, so that seeds cannot pair. A run's seed fixes its evaluation's start states
     (``cbdpi.evaluation``), which on Pendulum-v1 move a converged policy's return far more than
     the algorithm does (docs/implementation.md), so runs of one seed compare like with like."""
 
-    def by_seed(runs: Sequence[Run]) -> dict[int, float] | None:
+    def by_seed(runs: Sequence[RunRecord]) -> dict[int, float] | None:
         scored = [(run.seed, run.value_at(step)) for run in runs]
         scored = [(s, v) for s, v in scored if v is not None]
         seeds = [s for s, _ in scored]
@@ -200,22 +202,22 @@ def _markdown(rows: list[dict]) -> str:
     return pd.DataFrame(rows).to_markdown(index=False, disable_numparse=True)
 
 
-def group(runs: Sequence[Run]) -> dict[str, dict[str, list[Run]]]:
+def group(runs: Sequence[RunRecord]) -> dict[str, dict[str, list[RunRecord]]]:
     """env -> label -> runs, labels in order of first appearance."""
-    grouped: dict[str, dict[str, list[Run]]] = {}
+    grouped: dict[str, dict[str, list[RunRecord]]] = {}
     for run in runs:
         grouped.setdefault(run.env, {}).setdefault(run.label, []).append(run)
     return grouped
 
 
-def commit_text(runs: Sequence[Run]) -> str:
+def commit_text(runs: Sequence[RunRecord]) -> str:
     commits = sorted(
         {f"`{run.commit}`" + (f" ({run.commit_note})" if run.commit_note else "") for run in runs if run.commit}
     )
     return ", ".join(commits) or "not recorded"
 
 
-def falls_after(runs: Sequence[Run], step: float) -> tuple[int, int, int]:
+def falls_after(runs: Sequence[RunRecord], step: float) -> tuple[int, int, int]:
     """(falls, training episodes, seeds counted) of the episodes that ended after ``step``, over
     the runs whose falls are known."""
     known = [run for run in runs if run.falls_known]
@@ -223,7 +225,7 @@ def falls_after(runs: Sequence[Run], step: float) -> tuple[int, int, int]:
     return int(np.nansum(ended)), int(pd.notna(ended).sum()) if known else 0, len(known)
 
 
-def _falls_cell(runs: Sequence[Run], step: float) -> str:
+def _falls_cell(runs: Sequence[RunRecord], step: float) -> str:
     falls, episodes, known = falls_after(runs, step)
     if not known:
         return "–"
@@ -232,23 +234,23 @@ def _falls_cell(runs: Sequence[Run], step: float) -> str:
     return f"{falls} of {episodes}{share}, {seeds}"
 
 
-def _sources(runs: Sequence[Run]) -> str:
+def _sources(runs: Sequence[RunRecord]) -> str:
     sources = {run.episodes_source for run in runs if run.episodes_source}
     return " and ".join(sorted(sources)) or "–"
 
 
-def with_falls(labels: dict[str, list[Run]]) -> bool:
+def with_falls(labels: dict[str, list[RunRecord]]) -> bool:
     """Whether the env's falls are known for any run (``cbdpi.endings``; none on Pendulum-v1)."""
     return any(run.falls_known for runs in labels.values() for run in runs)
 
 
-def _hours(runs: Sequence[Run]) -> str:
+def _hours(runs: Sequence[RunRecord]) -> str:
     """Median wall time per 100k env steps of the finished runs."""
     hours = [run.seconds / run.frames * 1e5 / 3600 for run in runs if run.seconds and run.frames]
     return f"{np.median(hours):.1f}" if hours else "–"
 
 
-def _grad_steps(runs: Sequence[Run]) -> str:
+def _grad_steps(runs: Sequence[RunRecord]) -> str:
     done = [run.updates * run.critic_steps_per_update / run.frames for run in runs if run.updates and run.frames]
     return f"{np.median(done):.2f}" if done else "–"
 
@@ -257,7 +259,7 @@ def _grad_steps(runs: Sequence[Run]) -> str:
 
 
 def format_tables(
-    runs: Sequence[Run], references: dict[str, Sequence[str]] | None = None, steps: dict | None = None
+    runs: Sequence[RunRecord], references: dict[str, Sequence[str]] | None = None, steps: dict | None = None
 ) -> str:
     """The markdown of every env (see the module docstring). ``references``: env -> labels
     (default: the labels starting with "cbdpi"); ``steps``: env -> the table's steps (default:
@@ -286,7 +288,7 @@ def format_tables(
     return "\n".join(out) + "\n"
 
 
-def verdict_table(labels: dict[str, list[Run]], references: Sequence[str], budgets: Sequence[int]) -> str:
+def verdict_table(labels: dict[str, list[RunRecord]], references: Sequence[str], budgets: Sequence[int]) -> str:
     """Per budget: the label with the highest IQM (of those with 2 seeds or more there), the next
     one, and the best reference label, each gap seed by seed on the seeds both have."""
     rows = []
@@ -324,7 +326,7 @@ def verdict_table(labels: dict[str, list[Run]], references: Sequence[str], budge
     )
 
 
-def evaluation_table(env: str, labels: dict[str, list[Run]], env_steps: list[int]) -> str:
+def evaluation_table(env: str, labels: dict[str, list[RunRecord]], env_steps: list[int]) -> str:
     rows = []
     for label, runs in labels.items():
         row = {"label": label, "seeds": str(len(runs)), "commit": commit_text(runs)}
@@ -350,7 +352,7 @@ def evaluation_table(env: str, labels: dict[str, list[Run]], env_steps: list[int
     return _markdown(rows) + "\n\n" + "\n".join(notes) + "\n"
 
 
-def improvement_table(labels: dict[str, list[Run]], reference: str, env_steps: list[int]) -> str:
+def improvement_table(labels: dict[str, list[RunRecord]], reference: str, env_steps: list[int]) -> str:
     """P(reference > label) on the seeds both have, and the mean paired difference of their
     returns; where seeds cannot pair (``paired_scores`` None), P over every run, marked unpaired."""
     p_rows, d_rows, scored = [], [], False
@@ -388,7 +390,7 @@ def improvement_table(labels: dict[str, list[Run]], reference: str, env_steps: l
     )
 
 
-def training_table(env: str, labels: dict[str, list[Run]], env_steps: list[int]) -> str:
+def training_table(env: str, labels: dict[str, list[RunRecord]], env_steps: list[int]) -> str:
     """The paper's view: the training return (the mean of ``WINDOW`` consecutive episodes, at the
     step the last of them ended), the first step it crosses each landmark, the first evaluation
     at the threshold, and the falls."""
@@ -439,7 +441,7 @@ def falls_note(env: str, after: int) -> str:
     )
 
 
-def seed_table(labels: dict[str, list[Run]], env_steps: list[int]) -> str:
+def seed_table(labels: dict[str, list[RunRecord]], env_steps: list[int]) -> str:
     """One row per run: the numbers an IQM over a few seeds hides."""
     falls = with_falls(labels)
     rows = []
@@ -478,7 +480,7 @@ def _seeds_legend(label: str, counts: pd.Series) -> str:
     return f"{label} ({seeds_text(first)}, {last} from {_k(since)})"
 
 
-def eval_curve(runs: Sequence[Run], reps: int = 300) -> pd.DataFrame:
+def eval_curve(runs: Sequence[RunRecord], reps: int = 300) -> pd.DataFrame:
     """IQM and its band (``band``) at every evaluation step where at least 2 runs have a score."""
     rows = []
     for step in np.unique(np.concatenate([run.steps for run in runs])):
@@ -489,7 +491,7 @@ def eval_curve(runs: Sequence[Run], reps: int = 300) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["step", "iqm", "low", "high", "seeds"])
 
 
-def episode_curves(runs: Sequence[Run], grid: np.ndarray, window: int = WINDOW) -> pd.DataFrame:
+def episode_curves(runs: Sequence[RunRecord], grid: np.ndarray, window: int = WINDOW) -> pd.DataFrame:
     """Per run and env step of ``grid``: the smoothed training return and the falls so far (NaN
     past the run's end); columns step, run, train, falls."""
     rows = []
@@ -514,7 +516,7 @@ def episode_curves(runs: Sequence[Run], grid: np.ndarray, window: int = WINDOW) 
     return pd.DataFrame(rows, columns=["step", "run", "train", "falls"])
 
 
-def env_figure(env: str, labels: dict[str, list[Run]], reps: int = 300, window: int = WINDOW):
+def env_figure(env: str, labels: dict[str, list[RunRecord]], reps: int = 300, window: int = WINDOW):
     """One figure: the evaluation return's IQM with its band (rliable's sample-efficiency plot),
     the training return and, where the env has falls, the falls so far, each the mean over the
     label's seeds; one line per label (at most ``FIGURE_LABELS``)."""
@@ -581,7 +583,7 @@ def env_figure(env: str, labels: dict[str, list[Run]], reps: int = 300, window: 
     return fig
 
 
-def figure_groups(labels: dict[str, list[Run]], figures: list[dict] | None) -> list[tuple[str, list[str]]]:
+def figure_groups(labels: dict[str, list[RunRecord]], figures: list[dict] | None) -> list[tuple[str, list[str]]]:
     """(name, labels) of each figure: the ``report`` section's, else the labels in sixes."""
     if figures:
         return [(f.get("name", ""), [label for label in f["labels"] if label in labels]) for f in figures]

@@ -34,9 +34,10 @@ import pandas as pd
 import yaml
 from omegaconf import OmegaConf
 
+from cbdpi.config import Role, setting_role
 from cbdpi.endings import FALL_RETURN_MAX, fall_endings
 from cbdpi.episode_log import EPISODES_FILE
-from cbdpi.labels import IGNORED_OVERRIDES, run_label
+from cbdpi.labels import run_label
 
 DEFAULT_TRAIN_WINDOW = 10  # episodes
 RUNS_FILE = "runs.yaml"  # what exported runs' own files do not say (label, commit, CPU), by folder
@@ -51,7 +52,7 @@ class NoRunsError(FileNotFoundError):
 
 
 @dataclass
-class Run:
+class RunRecord:
     path: Path
     env: str
     label: str
@@ -72,7 +73,7 @@ class Run:
     # flight, its last logged step or the frames it last stopped at, whichever is further (None:
     # unknown, no limit)
     frames: float | None = None
-    # a digest of what the run measures: its config without the keys IGNORED_OVERRIDES names
+    # a digest of what the run measures: its settings that define the experiment (``_setting``)
     setting: str = ""
     # gradient steps of each critic per update: 1 for the peers, Algorithm 1's
     # ``schedule.critic_gradient_steps`` for CBDPI
@@ -117,7 +118,7 @@ class Run:
         return int(self.steps[hits[0]]) if len(hits) else None
 
 
-def long_table(runs: Sequence[Run]) -> pd.DataFrame:
+def long_table(runs: Sequence[RunRecord]) -> pd.DataFrame:
     """Every run's evaluations and training episodes as one long DataFrame: a row per evaluation
     (``kind`` "eval") and per training episode (``kind`` "episode", numbered by ``episode``), with
     the run's env, label, seed and path."""
@@ -137,28 +138,30 @@ def _warn(message: str) -> None:
     print(f"cbdpi: warning: {message}", file=sys.stderr)
 
 
-# what a run's digest leaves out: what IGNORED_OVERRIDES names, but of the env only its name (the
-# run's ``env`` field): an experiment file's env settings (``env.kwargs``, limits) are the setting
-SETTING_IGNORES = tuple(key for key in IGNORED_OVERRIDES if key != "env") + ("env.name",)
-
-
 def _setting(cfg) -> str:
-    """``Run.setting`` of a config: two runs of one seed that differ in anything else are two runs,
-    whatever their labels say (a setting given in an experiment file is not an override). Runs of
-    one configuration at two commits whose schemas differ (a setting added since) differ too."""
-    data = OmegaConf.to_container(cfg, resolve=False)
-    for key in SETTING_IGNORES:
-        *parents, leaf = key.rstrip("./").split(".")
-        node = data
-        for part in parents:
-            node = node.get(part) if isinstance(node, dict) else None
-        if isinstance(node, dict):
-            node.pop(leaf, None)
+    """``RunRecord.setting`` of a config: a digest of its settings that define the experiment
+    (``Role.EXPERIMENT``) but the algo and the env's name, which are columns of their own. Two
+    runs of one seed that differ in anything else are two runs, whatever their labels say (a
+    setting given in an experiment file is not an override). Runs of one configuration at two
+    commits whose schemas differ (a setting added since) differ too."""
+    data = _experiment_settings(OmegaConf.to_container(cfg, resolve=False))
     try:
         text = json.dumps(data, sort_keys=True, default=str)
     except TypeError:  # keys of mixed types cannot be sorted: their order as written
         text = repr(data)
     return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+
+def _experiment_settings(node, prefix: str = ""):
+    if not isinstance(node, dict):
+        return node
+    kept = {}
+    for key, value in node.items():
+        path = f"{prefix}{key}"
+        if path in ("algo", "env.name") or setting_role(path) != Role.EXPERIMENT:
+            continue
+        kept[key] = _experiment_settings(value, path + ".")
+    return kept
 
 
 def _find_run_dirs(path: Path) -> list[Path]:
@@ -316,7 +319,7 @@ def folder_notes(run_dir: Path) -> dict:
     return {}
 
 
-def load_run(run_dir: str | Path) -> Run | None:
+def load_run(run_dir: str | Path) -> RunRecord | None:
     """One run directory; None (with a warning line) when it has no evaluation return."""
     run_dir = Path(run_dir)
     config_path = run_dir / "config.yaml"
@@ -346,7 +349,7 @@ def load_run(run_dir: str | Path) -> Run | None:
     steps, returns = zip(*pairs)
     episodes, source = _training_episodes(run_dir, cfg, env)
     last_episode = [float(episodes["step"].iloc[-1])] if len(episodes) else []
-    return Run(
+    return RunRecord(
         path=run_dir,
         env=env,
         label=OmegaConf.select(cfg, "label", default=None) or notes.get("label") or run_label(algo, overrides),
@@ -369,13 +372,13 @@ def load_run(run_dir: str | Path) -> Run | None:
     )
 
 
-def load_runs(paths: Sequence[str | Path]) -> list[Run]:
+def load_runs(paths: Sequence[str | Path]) -> list[RunRecord]:
     """Every run under ``paths`` (run directories or folders holding them, searched recursively).
     One seed of one setting counts once: where two directories hold it (a run and its exported
     copy), the one that reached more env steps is kept, with a warning line.
 
     Raises ``NoRunsError`` when none has evaluation returns."""
-    runs: dict[tuple, Run] = {}
+    runs: dict[tuple, RunRecord] = {}
     seen = set()
     for path in map(Path, paths):
         if not path.exists():
@@ -400,11 +403,11 @@ def load_runs(paths: Sequence[str | Path]) -> list[Run]:
     return _told_apart(list(runs.values()))
 
 
-def _told_apart(runs: list[Run]) -> list[Run]:
+def _told_apart(runs: list[RunRecord]) -> list[RunRecord]:
     """Runs whose label is shared by several settings (e.g. an experiment file's, which the
     command line does not show) get their setting's folder name in the label: ``cbdpi
     (cbdpi_tuned)``; where settings and folder names do not match one to one, the setting's digest."""
-    by_label: dict[tuple[str, str], list[Run]] = {}
+    by_label: dict[tuple[str, str], list[RunRecord]] = {}
     for run in runs:
         by_label.setdefault((run.env, run.label), []).append(run)
     for group in by_label.values():

@@ -1,5 +1,5 @@
 """The baselines CBDPI is compared with, each from TorchRL's own loss module, all driven by the
-run's loop like CBDPI (``registry.BASELINES[algo] = (make_agent, make_updater)``; their
+run's loop like CBDPI (``registry.BASELINES[algo] = (make_actor_and_loss, make_updater)``; their
 settings: ``config``).
 
 - ``sac``: Soft Actor-Critic with the paper's settings (4.2); ``sac_zoo``: the same with

@@ -1,4 +1,4 @@
-"""``BASELINES[algo] = (make_agent, make_updater)``: how ``cbdpi.builders`` builds each peer."""
+"""``BASELINES[algo] = (make_actor_and_loss, make_updater)``: how ``cbdpi.builders`` builds each peer."""
 
 from cbdpi.baselines.crossq import make_crossq_agent, make_crossq_updater
 from cbdpi.baselines.sac import make_sac_agent, make_sac_updater
