@@ -228,6 +228,7 @@ def make_agent(cfg, env: EnvBase, device: torch.device | str = "cpu") -> tuple[D
         stabilize=cfg.loss.stabilize,
         clip_actor_targets=cfg.loss.clip_actor_targets,
         compile=resolve_compile(cfg),
+        actor_kind=cfg.actor.kind,
     )
     return actor.to(device), loss.to(device)
 

@@ -15,10 +15,15 @@ Equations (paper numbering):
 
 The arithmetic of Eq. 4 and Eq. 5 is in functions of tensors (``eq4_targets``, ``eq5_targets``),
 checkable by hand without a network; the loss module's methods feed them the networks' outputs.
+
+What the actor is fit to is chosen at construction by ``actor_kind`` (``actor.kind``): Eq. 5 for
+the discriminator, or Eq. 3 on the greedy actions for the VAE actor of the ablation of 4.3
+(``ACTOR_OBJECTIVES``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -28,7 +33,7 @@ from torchrl.objectives import LossModule
 from cbdpi.algo.actor import DiscriminatorNetwork
 from cbdpi.algo.box import ActionBox
 from cbdpi.algo.candidates import CandidateEvaluator
-from cbdpi.algo.config import GreedyQ
+from cbdpi.algo.config import ActorKind, GreedyQ
 from cbdpi.algo.critics import CriticEnsemble, StackedQNetwork
 from cbdpi.algo.vae import ConditionalVAE
 
@@ -66,6 +71,34 @@ def eq5_targets(probs: torch.Tensor, actor_lambda: float, clip: bool) -> torch.T
     return targets.clamp(0.0, 1.0) if clip else targets
 
 
+@dataclass(frozen=True)
+class ActorObjective:
+    """What the actor is fit to: ``loss_fn(actor_network, *data)`` on the data
+    ``training_set(loss, obs, greedy, counter_examples)`` makes from one batch of states, their
+    greedy actions A* and uniform counter-examples."""
+
+    loss_fn: Callable[..., torch.Tensor]
+    training_set: Callable[..., tuple[torch.Tensor, ...]]
+
+
+def eq5_training_set(loss: CBDPILoss, obs, greedy, counter_examples) -> tuple[torch.Tensor, ...]:
+    """The discriminator's data, Eq. 5: ``(obs, A' = {A*, Â}, P')``."""
+    return (obs, *loss.actor_targets(obs, greedy, counter_examples))
+
+
+def imitation_training_set(loss: CBDPILoss, obs, greedy, counter_examples) -> tuple[torch.Tensor, ...]:
+    """The VAE actor's data, Eq. 3 on (s, A*): ``(obs, A*, eps)``; no counter-examples."""
+    eps = torch.randn(obs.shape[0], loss.actor_network.latent_dim, device=obs.device)
+    return obs, greedy, eps
+
+
+# actor.kind -> its objective: the discriminator of 3.3.2, or the conditional VAE of 4.3's ablation
+ACTOR_OBJECTIVES = {
+    ActorKind.discriminator: ActorObjective(actor_mse, eq5_training_set),
+    ActorKind.vae: ActorObjective(vae_elbo_loss, imitation_training_set),
+}
+
+
 def read_batch(batch: TensorDictBase, keys, num_critics: int, device) -> dict[str, torch.Tensor]:
     """A ``[Nc, N]`` (or ``[N]``: shared by all critics) batch read with the loss's ``keys``, on
     ``device`` (the replay buffer stores on the host)."""
@@ -85,8 +118,9 @@ class CBDPILoss(LossModule):
     """Continuous BDPI's loss module: ``Nc`` dueling critics (Q^A, Q^B each) and one shared VAE.
 
     Args:
-        actor_network: the ``DiscriminatorNetwork`` pi(s, a) (its parameters are trained by the
-            actor terms; the loss never owns the acting policy).
+        actor_network: the ``DiscriminatorNetwork`` pi(s, a), or the ``ConditionalVAE`` of
+            ``actor_kind="vae"`` (its parameters are trained by the actor terms; the loss never
+            owns the acting policy).
         critics: the ``CriticEnsemble``.
         vae: the shared ``ConditionalVAE``.
         action_box: bounds that uniform actions are drawn from.
@@ -102,6 +136,8 @@ class CBDPILoss(LossModule):
             can never be reached and only push its logit without bound).
         compile: ``torch.compile`` the no-grad candidate evaluations (greedy step and V(s')).
             (The training fits are compiled by the schedule, see ``cbdpi.algo.fit``.)
+        actor_kind: ``"discriminator"`` (3.3.2, fit by Eq. 5) or ``"vae"`` (the ablation of 4.3:
+            ``actor_network`` is a ``ConditionalVAE`` fit by Eq. 3 on the greedy actions).
     """
 
     @dataclass
@@ -127,7 +163,7 @@ class CBDPILoss(LossModule):
 
     def __init__(
         self,
-        actor_network: DiscriminatorNetwork,
+        actor_network: DiscriminatorNetwork | ConditionalVAE,
         critics: CriticEnsemble,
         vae: ConditionalVAE,
         action_box: ActionBox,
@@ -141,9 +177,12 @@ class CBDPILoss(LossModule):
         stabilize: bool = True,
         clip_actor_targets: bool = True,
         compile: bool = False,
+        actor_kind: str = "discriminator",
     ):
         super().__init__()
         greedy_q = GreedyQ(greedy_q).value  # a ValueError naming the allowed values
+        self.actor_kind = ActorKind(actor_kind).value
+        self.actor_objective = ACTOR_OBJECTIVES[self.actor_kind]
         self.actor_network = actor_network
         self.critics = critics
         self.vae = vae
@@ -242,6 +281,11 @@ class CBDPILoss(LossModule):
         actions = torch.stack([greedy, counter_examples], dim=1)
         return actions, eq5_targets(self.actor_network(obs, actions), self.actor_lambda, self.clip_actor_targets)
 
+    def actor_training_set(self, obs: torch.Tensor, greedy: torch.Tensor, counter_examples) -> tuple[torch.Tensor, ...]:
+        """The data of one actor fit on ``obs: [N, O]`` with greedy actions ``[N, A]``, for
+        ``actor_objective.loss_fn``: Eq. 5's, or (``actor_kind="vae"``) Eq. 3's on (s, A*)."""
+        return self.actor_objective.training_set(self, obs, greedy, counter_examples)
+
     # ------------------------------------------------------------------------------ TorchRL API
     def batch_tensors(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
         """``read_batch`` with this loss's keys and device."""
@@ -250,11 +294,11 @@ class CBDPILoss(LossModule):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Diagnostics, the TorchRL way: every loss term once on a ``[Nc, N]`` (or ``[N]``) batch,
         at the current parameters: ``loss_vae`` (critic 0's batch), ``loss_critic`` (all critics,
-        on Eq. 4 + 3.2.1 targets computed here without gradient) and ``loss_actor`` (Eq. 5 targets
-        of every critic's greedy actions, pooled). It is not a training step: Algorithm 1 swaps
-        Q^A and Q^B, fits each network for several steps on targets fixed before them, and fits
-        the actor critic by critic; that is ``CBDPIUpdater.update``, the one place that runs it.
-        Backpropagating this sum trains something else."""
+        on Eq. 4 + 3.2.1 targets computed here without gradient) and ``loss_actor`` (the actor's
+        objective, Eq. 5 or Eq. 3, on every critic's greedy actions, pooled). It is not a training
+        step: Algorithm 1 swaps Q^A and Q^B, fits each network for several steps on targets fixed
+        before them, and fits the actor critic by critic; that is ``CBDPIUpdater.update``, the one
+        place that runs it. Backpropagating this sum trains something else."""
         data = self.batch_tensors(tensordict)
         nc, n = data["obs"].shape[:2]
         noise = draw_noise(self, nc, n)
@@ -270,15 +314,10 @@ class CBDPILoss(LossModule):
         )
         out["loss_critic"] = critic_mse(self.critics.q_a, data["obs"], actions, targets)
         greedy, _ = self.greedy_actions_and_spread(data["obs"], noise["greedy_candidates"])
-        obs_flat = data["obs"].reshape(nc * n, -1)
-        if isinstance(self.actor_network, ConditionalVAE):  # actor.kind=vae (ablation of 4.3)
-            eps = torch.randn(nc * n, self.actor_network.latent_dim, device=obs_flat.device)
-            out["loss_actor"] = vae_elbo_loss(self.actor_network, obs_flat, greedy.reshape(nc * n, -1), eps)
-            return out
-        actor_actions, actor_targets = self.actor_targets(
-            obs_flat, greedy.reshape(nc * n, -1), noise["counter_examples"].reshape(nc * n, -1)
+        actor_data = self.actor_training_set(
+            data["obs"].reshape(nc * n, -1), greedy.reshape(nc * n, -1), noise["counter_examples"].reshape(nc * n, -1)
         )
-        out["loss_actor"] = actor_mse(self.actor_network, obs_flat, actor_actions, actor_targets)
+        out["loss_actor"] = self.actor_objective.loss_fn(self.actor_network, *actor_data)
         return out
 
 

@@ -27,8 +27,7 @@ from torch.profiler import record_function
 
 from cbdpi.algo.config import ActorUpdate, Precision
 from cbdpi.algo.fit import make_fit
-from cbdpi.algo.loss import CBDPILoss, actor_mse, critic_mse, draw_noise, vae_elbo_loss
-from cbdpi.algo.vae import ConditionalVAE
+from cbdpi.algo.loss import CBDPILoss, critic_mse, draw_noise, vae_elbo_loss
 from cbdpi.errors import NON_FINITE_HINT, check_finite
 
 
@@ -71,10 +70,8 @@ class CBDPIUpdater:
         # gain), so they stay fp32 (docs/performance.md).
         low = torch.bfloat16 if precision == "bf16" else None
         self.critic_fits = [make_fit(slot, critic_mse, critic_lr, compile, low) for slot in loss.critics.slots]
-        # the ablation of 4.3 (actor.kind=vae): the actor is a conditional VAE fit on (s, A*) by Eq. 3
-        self.vae_actor = isinstance(loss.actor_network, ConditionalVAE)
-        actor_loss_fn = vae_elbo_loss if self.vae_actor else actor_mse
-        self.actor_fit = make_fit(loss.actor_network, actor_loss_fn, actor_lr, compile)
+        # Eq. 5, or Eq. 3 on (s, A*) for the VAE actor of 4.3's ablation: the loss's actor_kind
+        self.actor_fit = make_fit(loss.actor_network, loss.actor_objective.loss_fn, actor_lr, compile)
         self.vae_fit = make_fit(loss.vae, vae_elbo_loss, vae_lr, compile)
         self.num_updates = 0
 
@@ -144,11 +141,8 @@ class CBDPIUpdater:
         return out
 
     def _fit_actor(self, obs, greedy, counter) -> torch.Tensor:
-        if self.vae_actor:  # imitate the greedy actions directly; no counter-examples
-            eps = torch.randn(obs.shape[0], self.loss.actor_network.latent_dim, device=obs.device)
-            return self.actor_fit(obs, greedy, eps, steps=self.actor_gradient_steps)
-        actions, targets = self.loss.actor_targets(obs, greedy, counter)
-        return self.actor_fit(obs, actions, targets, steps=self.actor_gradient_steps)
+        data = self.loss.actor_training_set(obs, greedy, counter)
+        return self.actor_fit(*data, steps=self.actor_gradient_steps)
 
     def _check_finite(self, metrics: TensorDict) -> None:
         losses = [(k, v) for k, v in metrics.items() if k.startswith("loss") and not self._skipped(k)]
