@@ -18,14 +18,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import torch  # noqa: E402
 
 from cbdpi.agent import compose_config  # noqa: E402
-from cbdpi.builders import make_agent, make_env, make_replay_buffer, make_updater  # noqa: E402
+from cbdpi.builders import make_actor_and_loss, make_env, make_replay_buffer, make_updater  # noqa: E402
 from cbdpi.machine import tune_cpu  # noqa: E402
 
 
 def step_ms(algo: str, env_name: str, compile: bool, steps: int, overrides=()) -> dict:
     cfg = compose_config([f"env={env_name}", f"algo={algo}", f"compile={str(compile).lower()}", *overrides])
     env = make_env(cfg.env, 0)
-    actor, loss = make_agent(cfg, env)
+    actor, loss = make_actor_and_loss(cfg, env)
     updater = make_updater(cfg, loss)
     buffer = make_replay_buffer(cfg)
     buffer.extend(env.rollout(2 * cfg.replay_buffer.batch_size, break_when_any_done=False))

@@ -100,13 +100,13 @@ def sac_update_ms(repeats) -> float:
     from hydra import compose, initialize_config_dir
     from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
-    from cbdpi.builders import make_agent, make_env, make_updater
+    from cbdpi.builders import make_actor_and_loss, make_env, make_updater
 
     conf = Path(__file__).resolve().parents[1] / "conf"
     with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
         cfg = compose("config", overrides=["env=BipedalWalker-v3", "algo=sac"])
     env = make_env(cfg.env, 0)
-    actor, loss = make_agent(cfg, env)
+    actor, loss = make_actor_and_loss(cfg, env)
     updater = make_updater(cfg, loss)
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(1000))
     buffer.extend(env.rollout(1000, break_when_any_done=False))

@@ -29,7 +29,7 @@ from tensordict import TensorDict
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 
-from cbdpi.builders import make_agent, make_replay_buffer, make_updater, resolve_device
+from cbdpi.builders import make_actor_and_loss, make_replay_buffer, make_updater, resolve_device
 from cbdpi.command_line import compose_checked
 from cbdpi.config import validate_config
 from cbdpi.counters import learning_begun
@@ -86,6 +86,6 @@ def make_cbdpi(
     the env itself is ``env``). ``device``: default the configuration's (``auto``)."""
     cfg = compose_config(overrides)
     prepare_process(cfg)
-    actor, loss = make_agent(cfg, env, resolve_device(device or cfg.device))
+    actor, loss = make_actor_and_loss(cfg, env, resolve_device(device or cfg.device))
     updater = make_updater(cfg, loss)
     return CBDPIAgent(cfg, actor, loss, updater, make_replay_buffer(cfg, scratch_dir))

@@ -406,7 +406,7 @@ def load_run_agent(run_dir: str, *, compile: bool | None = False, with_buffer: b
     ``config.yaml`` (``compile``: whether its updates are compiled, None: as the run was;
     ``with_buffer``: its replay buffer too). A ``ConfigError`` naming the directory where it is not a run, holds no
     checkpoint, or holds one of another configuration."""
-    from cbdpi.builders import make_agent, make_env, make_replay_buffer, make_updater
+    from cbdpi.builders import make_actor_and_loss, make_env, make_replay_buffer, make_updater
 
     config = os.path.join(run_dir, "config.yaml")
     if not os.path.isfile(config):
@@ -422,7 +422,7 @@ def load_run_agent(run_dir: str, *, compile: bool | None = False, with_buffer: b
         cfg = OmegaConf.merge(cfg, {"compile": compile})
     env = make_env(cfg.env, cfg.seed, num_envs=1)  # for the specs
     try:
-        actor, loss = make_agent(cfg, env)
+        actor, loss = make_actor_and_loss(cfg, env)
         updater = make_updater(cfg, loss)
         replay_buffer = make_replay_buffer(cfg, None, env) if with_buffer else None
         state = restore_learning(run_dir, loss, updater, replay_buffer, setting=repr(run_dir))

@@ -47,14 +47,14 @@ class MatmulFlops(TorchDispatchMode):
 def env_step_flops(cfg: DictConfig) -> dict:
     """FLOPs of one update, of one acting step, and per env step
     (``updates_per_batch`` updates per ``frames_per_batch`` frames, plus one acting step)."""
-    from cbdpi.builders import make_agent, make_env, make_replay_buffer, make_updater
+    from cbdpi.builders import make_actor_and_loss, make_env, make_replay_buffer, make_updater
 
     cfg = OmegaConf.merge(cfg, {"compile": False, "device": "cpu", "precision": "fp32"})
     env = make_env(cfg.env, int(cfg.seed))
     try:
         with torch.random.fork_rng():  # counting draws random numbers: leave the caller's stream alone
             torch.manual_seed(0)
-            actor, loss = make_agent(cfg, env)
+            actor, loss = make_actor_and_loss(cfg, env)
             updater = make_updater(cfg, loss)
             buffer = make_replay_buffer(OmegaConf.merge(cfg, {"replay_buffer": {"capacity": WARM_FRAMES}}))
             rollout = env.rollout(WARM_FRAMES, break_when_any_done=False)

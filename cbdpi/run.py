@@ -19,9 +19,9 @@ from tensordict import TensorDictBase
 from tqdm.contrib.logging import logging_redirect_tqdm
 
 from cbdpi.agent import prepare_process
-from cbdpi.baselines.config import BASELINE_SECTIONS
+from cbdpi.algorithms import ALGORITHMS
 from cbdpi.builders import (
-    make_agent,
+    make_actor_and_loss,
     make_collector,
     make_env,
     make_logger,
@@ -49,8 +49,7 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False) -> dict:
 
 def describe(cfg: DictConfig, device, compiled: bool, frames: int, code: str | None) -> str:
     """What a run's first log line says it is."""
-    section = BASELINE_SECTIONS.get(cfg.algo)
-    nets = f"{cfg[section].num_qvalue_nets} Q-networks" if section else f"{cfg.critics} critics"
+    nets = ALGORITHMS[cfg.algo].describe(cfg)
     return (
         f"env {cfg.env.name}, algo {cfg.algo}, {nets}, device {device}, precision {cfg.precision}, "
         f"compile {'on' if compiled else 'off'}, frames {frames}/{cfg.collector.total_frames}, "
@@ -66,7 +65,7 @@ class Run:
         self.cfg, self.run_dir = cfg, run_dir
         self.device = resolve_device(cfg.device)
         self.env = make_env(cfg.env, cfg.seed)
-        self.actor, self.loss = make_agent(cfg, self.env, self.device)
+        self.actor, self.loss = make_actor_and_loss(cfg, self.env, self.device)
         self.updater = make_updater(cfg, self.loss)
         self.replay_buffer = make_replay_buffer(cfg, run_dir, self.env, self.device)
         self.counters = RunCounters()

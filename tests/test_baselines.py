@@ -11,7 +11,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from cbdpi.baselines.crossq import ReferenceModeCrossQLoss
 from cbdpi.baselines.networks import BatchRenorm
-from cbdpi.builders import make_agent, make_env, make_replay_buffer, make_updater
+from cbdpi.builders import make_actor_and_loss, make_env, make_replay_buffer, make_updater
 from cbdpi.checkpoint import read_state
 from cbdpi.run import train
 from cbdpi.run_dir import latest_checkpoint
@@ -38,7 +38,7 @@ def _build(algo, env="Pendulum-v1", extra=()):
     cfg = _cfg(algo, env, extra)
     torch.manual_seed(0)
     train_env = make_env(cfg.env, 0)
-    actor, loss = make_agent(cfg, train_env)
+    actor, loss = make_actor_and_loss(cfg, train_env)
     updater = make_updater(cfg, loss)
     buffer = make_replay_buffer(cfg)
     buffer.extend(train_env.rollout(100, break_when_any_done=False))

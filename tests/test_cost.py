@@ -25,13 +25,13 @@ def test_a_linear_layer_forward_and_backward_counted_by_hand():
 def test_the_update_count_equals_torch_flop_counter_mode_on_cbdpi():
     from omegaconf import OmegaConf
 
-    from cbdpi.builders import make_agent, make_env, make_replay_buffer, make_updater
+    from cbdpi.builders import make_actor_and_loss, make_env, make_replay_buffer, make_updater
 
     cfg = compose_config([*SMALL, "compile=false"])
     counts = env_step_flops(cfg)
     env = make_env(cfg.env, 0)
     torch.manual_seed(0)
-    _, loss = make_agent(cfg, env)
+    _, loss = make_actor_and_loss(cfg, env)
     updater = make_updater(cfg, loss)
     buffer = make_replay_buffer(OmegaConf.merge(cfg, {"replay_buffer": {"capacity": 64}}))
     buffer.extend(env.rollout(64, break_when_any_done=False).reshape(-1))

@@ -9,7 +9,7 @@ from torchrl.envs import GymEnv, InitTracker, TransformedEnv
 
 from cbdpi.baselines.config import BASELINE_SECTIONS
 from cbdpi.baselines.updater import Phase
-from cbdpi.builders import make_agent, make_replay_buffer, make_updater
+from cbdpi.builders import make_actor_and_loss, make_replay_buffer, make_updater
 from cbdpi.evaluation import evaluate
 from conftest import compose_config
 
@@ -27,7 +27,7 @@ def host_buffer():
 def test_cbdpi_reads_a_host_batch_on_its_device(host_buffer):
     env, buffer = host_buffer
     cfg = compose_config([*SMALL, "replay_buffer.batch_size=8"])
-    _, loss = make_agent(cfg, env, "meta")
+    _, loss = make_actor_and_loss(cfg, env, "meta")
     batch = make_updater(cfg, loss).sample(buffer)
     assert batch["observation"].device.type == "cpu"
     tensors = loss.batch_tensors(batch)
@@ -39,7 +39,7 @@ def test_cbdpi_reads_a_host_batch_on_its_device(host_buffer):
 def test_a_baseline_moves_its_batch_to_its_device(host_buffer, algo):
     env, buffer = host_buffer
     cfg = compose_config([*SMALL, f"algo={algo}", "replay_buffer.batch_size=8"])
-    updater = make_updater(cfg, make_agent(cfg, env)[1])
+    updater = make_updater(cfg, make_actor_and_loss(cfg, env)[1])
     seen = []
 
     def spy(batch):  # TorchRL's losses cannot even be built on meta (they read values)

@@ -7,7 +7,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from cbdpi.baselines.sac import make_sac_agent, make_sac_updater
+from cbdpi.baselines.sac import make_sac_actor_and_loss, make_sac_updater
 from cbdpi.baselines.updater import ActorCriticUpdater
 from cbdpi.builders import make_env, make_replay_buffer
 from cbdpi.errors import NonFiniteLossError
@@ -29,14 +29,14 @@ def transitions(cfg):
     """300 random-policy Pendulum transitions (one episode boundary inside)."""
     torch.manual_seed(0)
     env = make_env(cfg.env, 0)
-    actor, _ = make_sac_agent(cfg, env)
+    actor, _ = make_sac_actor_and_loss(cfg, env)
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
         return env.rollout(300, actor, break_when_any_done=False)
 
 
 def _build(cfg, seed=0):
     env = make_env(cfg.env, seed)
-    actor, loss = make_sac_agent(cfg, env)
+    actor, loss = make_sac_actor_and_loss(cfg, env)
     return env, actor, loss, make_sac_updater(cfg, loss)
 
 
@@ -73,7 +73,7 @@ def test_actor_random_and_deterministic_modes(cfg):
 
 def test_batched_env_sizes_from_one_env(cfg):
     env = make_env(cfg.env, 0, num_envs=2)
-    actor, loss = make_sac_agent(cfg, env)
+    actor, loss = make_sac_actor_and_loss(cfg, env)
     assert loss.target_entropy.item() == -1.0
     with torch.no_grad():
         rollout = env.rollout(3, actor)

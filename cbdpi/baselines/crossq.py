@@ -42,7 +42,7 @@ class ReferenceModeCrossQLoss(CrossQLoss):
             self.actor_network.train(was_training)
 
 
-def make_crossq_agent(cfg, env: EnvBase, device: torch.device | str = "cpu"):
+def make_crossq_actor_and_loss(cfg, env: EnvBase, device: torch.device | str = "cpu"):
     cq = cfg.crossq
     obs_dim, action_dim = env_dims(env)
     body = renorm_mlp(obs_dim, 2 * action_dim, cq.actor_hidden, cq.renorm_momentum, cq.renorm_warmup, device)

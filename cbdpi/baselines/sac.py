@@ -1,9 +1,10 @@
 """Soft Actor-Critic baseline from TorchRL parts, in the shape of TorchRL's sota-implementations/sac.
 
-``make_sac_agent`` builds the tanh-Gaussian actor and the ``SACLoss`` (twin Q critics with
-target copies, tuned entropy coefficient); ``make_sac_updater`` the ``ActorCriticUpdater`` that
-steps actor, critics and entropy coefficient each update, then the target critics. ``algo=sac``
-is the paper's SAC (4.2); ``algo=sac_zoo`` the same code with rl-baselines3-zoo's tuned settings.
+``make_sac_actor_and_loss`` builds the tanh-Gaussian actor and the ``SACLoss`` (twin Q critics
+with target copies, tuned entropy coefficient); ``make_sac_updater`` the ``ActorCriticUpdater``
+that steps actor, critics and entropy coefficient each update, then the target critics.
+``algo=sac`` is the paper's SAC (4.2); ``algo=sac_zoo`` the same code with rl-baselines3-zoo's
+tuned settings.
 
 Bootstrapping stops on ``("next", "terminated")`` only (TorchRL's TD(0) estimator reads the
 loss's ``terminated`` key): a time-limit truncation still bootstraps from the next state.
@@ -28,7 +29,7 @@ def target_entropy(setting):
     return setting if setting == "auto" else float(setting)
 
 
-def make_sac_agent(cfg, env: EnvBase, device: torch.device | str = "cpu", loss_class=SACLoss, **loss_kwargs):
+def make_sac_actor_and_loss(cfg, env: EnvBase, device: torch.device | str = "cpu", loss_class=SACLoss, **loss_kwargs):
     """The acting policy and the ``SACLoss`` around it (``loss_class``: ``TQCLoss`` for TQC, with
     its own ``loss_kwargs``), sized from the env's specs, on ``device``. The actor's parameters
     are the loss's ``actor_network_params``: updates show in the acting policy."""
@@ -86,4 +87,4 @@ def make_sac_updater(cfg, loss: SACLoss) -> ActorCriticUpdater:
     )
 
 
-__all__ = ["ProbabilisticActor", "make_sac_agent", "make_sac_updater"]
+__all__ = ["ProbabilisticActor", "make_sac_actor_and_loss", "make_sac_updater"]

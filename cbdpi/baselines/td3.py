@@ -26,7 +26,7 @@ def half_width(env: EnvBase) -> float:
     return float(((space.high - space.low) / 2).mean())
 
 
-def make_td3_agent(cfg, env: EnvBase, device: torch.device | str = "cpu"):
+def make_td3_actor_and_loss(cfg, env: EnvBase, device: torch.device | str = "cpu"):
     """The exploring policy (actor, then Gaussian noise under ``ExplorationType.RANDOM``) and the
     ``TD3Loss``; the loss holds the actor's parameters, so the policy acts with the newest ones."""
     td3 = cfg.td3

@@ -9,12 +9,12 @@ import torch
 from torchrl.envs import EnvBase
 from torchrl.objectives import TQCLoss
 
-from cbdpi.baselines.sac import make_sac_agent, make_sac_updater
+from cbdpi.baselines.sac import make_sac_actor_and_loss, make_sac_updater
 
 
-def make_tqc_agent(cfg, env: EnvBase, device: torch.device | str = "cpu"):
+def make_tqc_actor_and_loss(cfg, env: EnvBase, device: torch.device | str = "cpu"):
     tqc = cfg.tqc
-    return make_sac_agent(
+    return make_sac_actor_and_loss(
         cfg,
         env,
         device,
