@@ -26,9 +26,7 @@ class ActionBox(nn.Module):
     def dim(self) -> int:
         return self.low.numel()
 
-    def sample(
-        self, *shape: int, generator: torch.Generator | None = None, candidate_major: bool = False
-    ) -> torch.Tensor:
+    def sample(self, *shape: int, candidate_major: bool = False) -> torch.Tensor:
         """Uniform actions of shape ``[*shape, dim]``.
 
         ``candidate_major``: stored as ``[*shape[:-1], dim, shape[-1]]`` and returned as a
@@ -36,10 +34,10 @@ class ActionBox(nn.Module):
         (``stacked.candidate_outputs``); same shape and distribution either way.
         """
         if not candidate_major:
-            u = torch.rand(*shape, self.dim, generator=generator, device=self.low.device)
+            u = torch.rand(*shape, self.dim, device=self.low.device)
             return self.low + (self.high - self.low) * u
         *lead, k = shape
-        u = torch.rand(*lead, self.dim, k, generator=generator, device=self.low.device)
+        u = torch.rand(*lead, self.dim, k, device=self.low.device)
         return (self.low[:, None] + (self.high - self.low)[:, None] * u).transpose(-1, -2)
 
     def clip(self, action: torch.Tensor) -> torch.Tensor:

@@ -98,7 +98,3 @@ class CriticEnsemble(nn.Module):
     def swap(self) -> None:
         """Swap the roles of Q^A and Q^B for every critic (Algorithm 1, 'Swap Q^A,i and Q^B,i')."""
         self.a_slot.fill_(1 - int(self.a_slot))
-
-    def min_q(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """``min_{l=A,B} Q^l(s, a)`` (the clipped value of Eq. 4 and of the greedy step, 3.3)."""
-        return torch.minimum(self.q_a(obs, actions), self.q_b(obs, actions))

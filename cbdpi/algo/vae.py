@@ -78,17 +78,15 @@ class ConditionalVAE(nn.Module):
         box = self.action_box
         return torch.maximum(torch.minimum(action, box.high[:, None]), box.low[:, None])
 
-    def sample_latent(
-        self, *shape: int, generator: torch.Generator | None = None, candidate_major: bool = False
-    ) -> torch.Tensor:
+    def sample_latent(self, *shape: int, candidate_major: bool = False) -> torch.Tensor:
         """Prediction-mode noise ``z ~ N(0, 1)`` of shape ``[*shape, latent]`` (paper 3.1.1);
         ``candidate_major`` as in ``ActionBox.sample``."""
         device = self.action_box.low.device
         if candidate_major:
             *lead, k = shape
-            z = torch.randn(*lead, self.latent_dim, k, generator=generator, device=device).transpose(-1, -2)
+            z = torch.randn(*lead, self.latent_dim, k, device=device).transpose(-1, -2)
         else:
-            z = torch.randn(*shape, self.latent_dim, generator=generator, device=device)
+            z = torch.randn(*shape, self.latent_dim, device=device)
         if self.latent_clip is not None:
             z = z.clamp(-self.latent_clip, self.latent_clip)
         return z
