@@ -30,14 +30,14 @@ from tensordict import TensorDict
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 
-from cbdpi.builders import make_actor_and_loss, make_env, make_replay_buffer, make_updater, resolve_device
+from cbdpi.builders import make_actor_and_loss, make_env, make_replay_buffer, make_updater
 from cbdpi.checkpoint import another_configuration, read_checkpoint
 from cbdpi.checkpoint_layout import latest_checkpoint
 from cbdpi.command_line import compose_checked
 from cbdpi.config import validate_config
 from cbdpi.counters import learning_begun
 from cbdpi.errors import ConfigError, first_line
-from cbdpi.machine import seed_everything, tune_cpu
+from cbdpi.machine import resolve_device, seed_everything, tune_cpu
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 

@@ -10,7 +10,6 @@ import functools
 import importlib
 import os
 import shutil
-import sys
 
 import gymnasium
 import torch
@@ -35,16 +34,10 @@ from torchrl.envs.libs.gym import GymEnv, GymWrapper
 from torchrl.envs.utils import ExplorationType
 from torchrl.record.loggers import TensorboardLogger, get_logger
 
-from cbdpi.algo.actor import DiscriminatorActor, DiscriminatorNetwork, VAEActor
-from cbdpi.algo.box import ActionBox
-from cbdpi.algo.critics import CriticEnsemble
-from cbdpi.algo.loss import CBDPILoss
-from cbdpi.algo.updater import CBDPIUpdater
-from cbdpi.algo.vae import ConditionalVAE
-from cbdpi.baselines.registry import BASELINES
+from cbdpi.algorithms import ALGORITHMS
 from cbdpi.env_state import EpisodeReplay, NewWorldPerEpisode, carries_state_across_episodes
 from cbdpi.errors import ConfigError, first_line
-from cbdpi.machine import bf16_supported, compile_available
+from cbdpi.machine import resolve_device
 
 
 def _env_constructor(path: str):
@@ -146,112 +139,17 @@ def make_env(env_cfg, seed: int, num_envs: int | None = None) -> TransformedEnv:
     return env
 
 
-def resolve_device(name: str) -> torch.device:
-    """``auto``: the GPU where there is one, else the CPU; ``cuda`` without a GPU is an error."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        device = torch.device(name)
-    except RuntimeError:
-        raise ConfigError(f"device={name!r}: not a device (auto, cpu, cuda or cuda:N)") from None
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ConfigError(f"device={name!r}: CUDA is not available on this machine (use device=cpu or auto)")
-    if device.type not in ("cpu", "cuda"):
-        raise ConfigError(f"device={name!r}: only cpu and cuda are supported")
-    return device
-
-
-def resolve_compile(cfg) -> bool:
-    """``cfg.compile``, falling back to eager (with one warning line) where it cannot work."""
-    if cfg.compile and not compile_available():
-        print("cbdpi: warning: compile=true needs a C++ compiler and none was found; running eagerly", file=sys.stderr)
-        return False
-    return bool(cfg.compile)
-
-
-def resolve_precision(name: str, device: torch.device | str = "cpu") -> str:
-    """``precision``, falling back to fp32 (with one warning line) where bf16 has no hardware."""
-    device = torch.device(device)
-    if name == "bf16" and not bf16_supported(device):
-        print(
-            f"cbdpi: warning: precision=bf16 needs bf16 units (AVX512-BF16/AMX, or a GPU of compute "
-            f"capability 8.0+) and this {device.type} has none; running in fp32",
-            file=sys.stderr,
-        )
-        return "fp32"
-    return name
-
-
-def make_actor_and_loss(cfg, env: EnvBase, device: torch.device | str = "cpu") -> tuple[DiscriminatorActor, CBDPILoss]:
-    """The acting policy and the loss module (critics, shared VAE), sized from the env's specs.
-
-    ``algo=sac``, ``sac_zoo``, ``tqc``, ``td3`` or ``crossq`` swaps in that baseline
-    (``cbdpi.baselines``); the rest of the pipeline (env, collector, buffer, logging, evaluation,
-    checkpoints) is the same."""
-    if cfg.algo in BASELINES:
-        return BASELINES[cfg.algo][0](cfg, env, device)
-    obs_dim = env.observation_spec["observation"].shape[-1]
-    action_spec = env.action_spec_unbatched  # one env's action (batched envs add dims)
-    box = ActionBox(action_spec.space.low, action_spec.space.high)
-    net = cfg.network
-    if cfg.actor.kind == "vae":  # the ablation of 4.3: a conditional VAE imitates the greedy actions
-        actor_network = ConditionalVAE(obs_dim, box, list(net.actor_hidden), latent_dim=net.vae_latent)
-        actor = VAEActor(actor_network, action_spec)
-    else:
-        actor_network = DiscriminatorNetwork(obs_dim, box.dim, list(net.actor_hidden))
-        actor = DiscriminatorActor(
-            actor_network, action_spec, num_candidates=cfg.actor.num_candidates, on_reject=cfg.actor.on_reject
-        )
-    critics = CriticEnsemble(
-        cfg.critics, obs_dim, box.dim, list(net.critic_hidden), rho=cfg.loss.rho, dueling=net.dueling
-    )
-    vae = ConditionalVAE(
-        obs_dim,
-        box,
-        list(net.vae_hidden),
-        latent_dim=net.vae_latent,
-        kl_reduction=cfg.vae.kl_reduction,
-        clip_actions=cfg.vae.clip_actions,
-        latent_clip=cfg.vae.latent_clip,
-    )
-    loss = CBDPILoss(
-        actor_network,
-        critics,
-        vae,
-        box,
-        alpha=cfg.loss.alpha,
-        gamma=cfg.loss.gamma,
-        actor_lambda=cfg.loss.actor_lambda,
-        num_greedy_samples=cfg.loss.num_greedy_samples,
-        num_vae_samples=cfg.loss.num_vae_samples,
-        greedy_q=cfg.loss.greedy_q,
-        stabilize=cfg.loss.stabilize,
-        clip_actor_targets=cfg.loss.clip_actor_targets,
-        compile=resolve_compile(cfg),
-    )
-    return actor.to(device), loss.to(device)
+def make_actor_and_loss(cfg, env: EnvBase, device: torch.device | str = "cpu") -> tuple:
+    """``cfg.algo``'s acting policy and loss module, sized from the env's specs, on ``device``
+    (``cbdpi.algorithms``); the rest of the pipeline (env, collector, buffer, logging,
+    evaluation, checkpoints) is the same for every algorithm."""
+    return ALGORITHMS[cfg.algo].make_actor_and_loss(cfg, env, device)
 
 
 def make_updater(cfg, loss):
-    """``CBDPIUpdater`` (Algorithm 1) or a baseline's ``ActorCriticUpdater``: ``sample(buffer)``
-    and ``update(batch) -> metrics`` either way."""
-    if cfg.algo in BASELINES:
-        return BASELINES[cfg.algo][1](cfg, loss)
-    upd, optim = cfg.schedule, cfg.optim
-    return CBDPIUpdater(
-        loss,
-        batch_size=cfg.replay_buffer.batch_size,
-        training_iterations=upd.training_iterations,
-        critic_gradient_steps=upd.critic_gradient_steps,
-        actor_gradient_steps=upd.actor_gradient_steps,
-        vae_gradient_steps=upd.vae_gradient_steps,
-        critic_lr=optim.critic_lr,
-        actor_lr=optim.actor_lr,
-        vae_lr=optim.vae_lr,
-        actor_update=upd.actor_update,
-        compile=loss.compiled,
-        precision=resolve_precision(cfg.precision, next(loss.parameters()).device),
-    )
+    """``cfg.algo``'s updater around ``loss``: ``sample(buffer)`` and ``update(batch) -> metrics``
+    (``CBDPIUpdater``, Algorithm 1, or a peer's ``ActorCriticUpdater``)."""
+    return ALGORITHMS[cfg.algo].make_updater(cfg, loss)
 
 
 def make_collector(cfg, env: EnvBase, actor, device: torch.device | str = "cpu") -> Collector:

@@ -13,6 +13,8 @@ import sys
 import numpy as np
 import torch
 
+from cbdpi.errors import ConfigError
+
 
 def usable_cores() -> int:
     """The CPUs this process may run on (its affinity: fewer than the machine's under taskset or a
@@ -93,3 +95,39 @@ def seed_everything(seed: int, threads: int | None = None) -> None:
     random.seed(seed)
     if threads:
         torch.set_num_threads(threads)
+
+
+def resolve_device(name: str) -> torch.device:
+    """``auto``: the GPU where there is one, else the CPU; ``cuda`` without a GPU is an error."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except RuntimeError:
+        raise ConfigError(f"device={name!r}: not a device (auto, cpu, cuda or cuda:N)") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"device={name!r}: CUDA is not available on this machine (use device=cpu or auto)")
+    if device.type not in ("cpu", "cuda"):
+        raise ConfigError(f"device={name!r}: only cpu and cuda are supported")
+    return device
+
+
+def resolve_compile(cfg) -> bool:
+    """``cfg.compile``, falling back to eager (with one warning line) where it cannot work."""
+    if cfg.compile and not compile_available():
+        print("cbdpi: warning: compile=true needs a C++ compiler and none was found; running eagerly", file=sys.stderr)
+        return False
+    return bool(cfg.compile)
+
+
+def resolve_precision(name: str, device: torch.device | str = "cpu") -> str:
+    """``precision``, falling back to fp32 (with one warning line) where bf16 has no hardware."""
+    device = torch.device(device)
+    if name == "bf16" and not bf16_supported(device):
+        print(
+            f"cbdpi: warning: precision=bf16 needs bf16 units (AVX512-BF16/AMX, or a GPU of compute "
+            f"capability 8.0+) and this {device.type} has none; running in fp32",
+            file=sys.stderr,
+        )
+        return "fp32"
+    return name

@@ -23,14 +23,13 @@ from tensordict import TensorDictBase
 from tqdm.contrib.logging import logging_redirect_tqdm
 
 from cbdpi.agent import prepare_process
-from cbdpi.baselines.config import BASELINE_SECTIONS
+from cbdpi.algorithms import ALGORITHMS
 from cbdpi.builders import (
     make_actor_and_loss,
     make_collector,
     make_env,
     make_replay_buffer,
     make_updater,
-    resolve_device,
 )
 from cbdpi.checkpoint import another_configuration, read_checkpoint, rng_state, set_aside, set_rng_state
 from cbdpi.checkpoint_layout import latest_checkpoint
@@ -40,6 +39,7 @@ from cbdpi.env_state import env_state
 from cbdpi.episode_log import ended_episodes, episode_scalars
 from cbdpi.errors import CheckpointWriteError, NonFiniteLossError
 from cbdpi.hooks import SUMMARY_FILE, Evaluation, Hook, run_hooks
+from cbdpi.machine import resolve_device
 from cbdpi.process import StopRequest, code_version
 from cbdpi.resume import continue_command, finished_error, finished_frames
 from cbdpi.run_lock import run_lock
@@ -60,8 +60,7 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False, hooks: Sequence[H
 
 def describe(cfg: DictConfig, device, compiled: bool, frames: int, code: str | None) -> str:
     """What a run's first log line says it is."""
-    section = BASELINE_SECTIONS.get(cfg.algo)
-    nets = f"{cfg[section].num_qvalue_nets} Q-networks" if section else f"{cfg.critics} critics"
+    nets = ALGORITHMS[cfg.algo].describe(cfg)
     return (
         f"env {cfg.env.name}, algo {cfg.algo}, {nets}, device {device}, precision {cfg.precision}, "
         f"compile {'on' if compiled else 'off'}, frames {frames}/{cfg.collector.total_frames}, "

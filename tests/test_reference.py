@@ -137,9 +137,9 @@ def test_bf16_update_takes_the_fp32_step():
 
 
 def test_bf16_falls_back_to_fp32_where_the_machine_has_no_bf16_units(monkeypatch, capsys):
-    from cbdpi import builders
+    from cbdpi import machine
 
-    monkeypatch.setattr(builders, "bf16_supported", lambda device: False)
-    assert builders.resolve_precision("bf16", "cpu") == "fp32"
+    monkeypatch.setattr(machine, "bf16_supported", lambda device: False)
+    assert machine.resolve_precision("bf16", "cpu") == "fp32"
     assert "precision=bf16 needs bf16 units" in capsys.readouterr().err
-    assert builders.resolve_precision("fp32", "cpu") == "fp32"
+    assert machine.resolve_precision("fp32", "cpu") == "fp32"

@@ -11,10 +11,11 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from cbdpi.builders import make_env, resolve_device
+from cbdpi.builders import make_env
 from cbdpi.checkpoint_layout import latest_checkpoint
 from cbdpi.env_state import env_state, restore_env
 from cbdpi.errors import ConfigError
+from cbdpi.machine import resolve_device
 from cbdpi.run import train
 from cbdpi.run_lock import running_pid
 from conftest import TINY as TINY_RUN

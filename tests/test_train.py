@@ -162,7 +162,7 @@ def test_progress_goes_to_train_log_without_a_terminal(tmp_path):
 
 
 def test_compile_falls_back_to_eager_without_a_cpp_compiler(monkeypatch, capsys):
-    from cbdpi.builders import resolve_compile
+    from cbdpi.machine import resolve_compile
 
     cfg = compose_config(["env=Pendulum-v1", "compile=true"])
     assert resolve_compile(cfg) is True  # gcc is on this machine (CI installs none and has it)
