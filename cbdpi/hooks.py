@@ -16,7 +16,6 @@ from __future__ import annotations
 import contextlib
 import copy
 import datetime
-import functools
 import json
 import logging
 import math
@@ -404,22 +403,3 @@ class Summary(Hook):
         }
         with open(os.path.join(run.run_dir, SUMMARY_FILE), "w") as f:
             json.dump(written, f)
-
-
-def run_hooks(cfg, run_dir: str, compiled: bool, evaluation: Evaluation) -> list[Hook]:
-    """A run's own hooks, in the order they act, ``evaluation`` among them."""
-    from cbdpi.builders import make_logger
-    from cbdpi.episode_log import EPISODES_FILE, EpisodeLog
-
-    exp_dir = os.path.join(run_dir, cfg.logger.exp_name)
-    csv_dir = os.path.join(exp_dir, "scalars") if cfg.logger.backend == "csv" else None  # TorchRL's CSV layout
-    return [
-        NonFiniteGuard(),
-        TrainScalars(cfg.logger.log_interval),
-        evaluation,
-        ScalarLogger(functools.partial(make_logger, cfg, run_dir), csv_dir),  # after the scalars' makers
-        EpisodeLog(os.path.join(exp_dir, EPISODES_FILE)),
-        Checkpoints(cfg.checkpoint.interval, cfg.checkpoint.keep, evaluation),
-        Progress(cfg.collector.total_frames, cfg.logger.log_interval, compiled, evaluation),
-        Summary(evaluation, run_dir),  # last: it reads what the others did at the end
-    ]

@@ -11,6 +11,7 @@ evaluation, checkpoints, logging, the NaN guard and the progress line are the ho
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import logging
 import os
@@ -28,6 +29,7 @@ from cbdpi.builders import (
     make_actor_and_loss,
     make_collector,
     make_env,
+    make_logger,
     make_replay_buffer,
     make_updater,
 )
@@ -36,9 +38,19 @@ from cbdpi.checkpoint_layout import latest_checkpoint
 from cbdpi.collector_state import collector_progress, restore_collector_env, restore_collector_progress
 from cbdpi.counters import RunCounters, TrainingClock, learning_begun
 from cbdpi.env_state import env_state
-from cbdpi.episode_log import ended_episodes, episode_scalars
+from cbdpi.episode_log import EPISODES_FILE, EpisodeLog, ended_episodes, episode_scalars
 from cbdpi.errors import CheckpointWriteError, NonFiniteLossError
-from cbdpi.hooks import SUMMARY_FILE, Evaluation, Hook, run_hooks
+from cbdpi.hooks import (
+    SUMMARY_FILE,
+    Checkpoints,
+    Evaluation,
+    Hook,
+    NonFiniteGuard,
+    Progress,
+    ScalarLogger,
+    Summary,
+    TrainScalars,
+)
 from cbdpi.machine import resolve_device
 from cbdpi.process import StopRequest, code_version
 from cbdpi.resume import continue_command, finished_error, finished_frames
@@ -236,6 +248,22 @@ class Run:
 
     def _stopped_without_checkpoint(self, how: str) -> None:
         print(f"cbdpi: stopped at frame {self.counters.frames} {how}", file=sys.stderr)
+
+
+def run_hooks(cfg, run_dir: str, compiled: bool, evaluation: Evaluation) -> list[Hook]:
+    """A run's own hooks, in the order they act, ``evaluation`` among them."""
+    exp_dir = os.path.join(run_dir, cfg.logger.exp_name)
+    csv_dir = os.path.join(exp_dir, "scalars") if cfg.logger.backend == "csv" else None  # TorchRL's CSV layout
+    return [
+        NonFiniteGuard(),
+        TrainScalars(cfg.logger.log_interval),
+        evaluation,
+        ScalarLogger(functools.partial(make_logger, cfg, run_dir), csv_dir),  # after the scalars' makers
+        EpisodeLog(os.path.join(exp_dir, EPISODES_FILE)),
+        Checkpoints(cfg.checkpoint.interval, cfg.checkpoint.keep, evaluation),
+        Progress(cfg.collector.total_frames, cfg.logger.log_interval, compiled, evaluation),
+        Summary(evaluation, run_dir),  # last: it reads what the others did at the end
+    ]
 
 
 def _hook_states_of_older_layout(progress: dict) -> dict:
