@@ -10,6 +10,7 @@ evaluation, checkpoints, logging, the NaN guard and the progress line are the ho
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import json
@@ -70,13 +71,13 @@ def train(cfg: DictConfig, run_dir: str, resume: bool = False, hooks: Sequence[H
         return Run(cfg, run_dir, resume, hooks).run()
 
 
-def describe(cfg: DictConfig, device, compiled: bool, frames: int, code: str | None) -> str:
+def describe(run: Run) -> str:
     """What a run's first log line says it is."""
-    nets = ALGORITHMS[cfg.algo].describe(cfg)
+    cfg, nets = run.cfg, ALGORITHMS[run.cfg.algo].describe(run.cfg)
     return (
-        f"env {cfg.env.name}, algo {cfg.algo}, {nets}, device {device}, precision {cfg.precision}, "
-        f"compile {'on' if compiled else 'off'}, frames {frames}/{cfg.collector.total_frames}, "
-        f"code {code or '(not a git checkout)'}"
+        f"env {cfg.env.name}, algo {cfg.algo}, {nets}, device {run.device}, precision {cfg.precision}, "
+        f"compile {'on' if run.compiled else 'off'}, frames {run.counters.frames}/{cfg.collector.total_frames}, "
+        f"code {run.code_version or '(not a git checkout)'}"
     )
 
 
@@ -101,22 +102,11 @@ class Run:
         self.ended_episodes: list[dict] = []  # the episodes the last batch ended (cbdpi.episode_log)
         self.interrupted, self.failure = False, None  # stopped by a signal; a NonFiniteLossError
         self.resumed_from: int | None = None  # the frame of the checkpoint this process continues from
+        self.started = self.closed = False
         if resume:
-            self._resume()
+            _continue_from_checkpoint(self)
         OmegaConf.save(cfg, os.path.join(run_dir, "config.yaml"), resolve=True)
-        what = describe(cfg, self.device, self.compiled, self.counters.frames, self.code_version)
-        log.info("%s %s: %s", "resuming" if resume else "starting", run_dir, what)
-
-    def _resume(self) -> None:
-        setting = f"resume={self.run_dir!r}"
-        if self.cfg.replay_buffer.memmap:  # the killed run's live buffer files: the checkpoint's copy wins
-            shutil.rmtree(os.path.join(self.run_dir, "replay_buffer"), ignore_errors=True)
-        folder, state, unusable = read_checkpoint(self.run_dir, self.replay_buffer, setting, resuming=True)
-        try:
-            self.load_state_dict(state)
-        except (KeyError, RuntimeError, ValueError) as err:  # missing or unexpected keys, other shapes
-            raise another_configuration(setting, folder, err) from None
-        set_aside(folder, unusable)
+        log.info("%s %s: %s", "resuming" if resume else "starting", run_dir, describe(self))
 
     def learning_state(self) -> dict:
         return {"loss": self.loss.state_dict(), "updater": self.updater.state_dict(), "rng": rng_state()}
@@ -142,8 +132,7 @@ class Run:
     def load_state_dict(self, state: dict) -> None:
         """Restore a freshly built run to ``state`` (``state_dict()``'s, or a checkpoint's of an
         older layout, whose counters held what the hooks count now)."""
-        self.loss.load_state_dict(state["loss"])
-        self.updater.load_state_dict(state["updater"])
+        self.load_learning_state(state)
         self.counters = RunCounters.from_state_dict(state["progress"])
         self.clock = TrainingClock(self.counters.frames, self.counters.seconds)
         hook_states = state.get("hooks") or _hook_states_of_older_layout(state["progress"])
@@ -159,14 +148,13 @@ class Run:
 
     @property
     def learning(self) -> bool:
-        cfg = self.cfg
-        return learning_begun(
-            self.counters.frames, len(self.replay_buffer), cfg.collector.init_random_frames, self.updater.batch_size
-        )
+        warm_up, batch = self.cfg.collector.init_random_frames, self.updater.batch_size
+        return learning_begun(self.counters.frames, len(self.replay_buffer), warm_up, batch)
 
     def step(self, data: TensorDictBase) -> dict:
         """One collector batch: store it, update (once learning has begun), then the hooks.
         Returns the scalars logged at this frame."""
+        self.start()
         # before the reshape: an episode's env step comes from its time index (the last dimension)
         self.ended_episodes = ended_episodes(data, self.counters.frames, self.cfg.env.name)
         data = data.reshape(-1)
@@ -189,36 +177,20 @@ class Run:
             hook.after_batch(self, metrics)
         return metrics
 
-    def run(self) -> dict:
-        """Train until ``collector.total_frames``, a stop signal or a non-finite parameter, then
-        end the hooks (a final evaluation and checkpoint, each unless just done, then
-        ``summary.json``); the summary."""
-        try:
-            self._collect()
-            metrics = {}
-            for hook in self.hooks:
-                hook.at_end(self, metrics)
-        except KeyboardInterrupt:  # a second signal: stop now, mid-update, keeping the last checkpoint
-            self._stopped_without_checkpoint("without a new checkpoint; the last one is kept")
-            raise
-        except CheckpointWriteError as err:
-            then = "then continue with: " + continue_command(self.cfg, self.run_dir)
-            if latest_checkpoint(self.run_dir) is None:  # nothing to continue from
-                then = "then run the same command again"
-            raise CheckpointWriteError(f"{err}; make room (or raise the file-size limit), {then}") from None
-        finally:
-            self.close()
-        if self.failure is not None:
-            where = latest_checkpoint(self.run_dir)
-            raise NonFiniteLossError(f"{self.failure}; the last good state is saved in {where}") from None
-        with open(os.path.join(self.run_dir, SUMMARY_FILE)) as f:
-            return json.load(f)
-
-    def _collect(self) -> None:
-        with self.stop, logging_redirect_tqdm():  # log lines print above the bar, not through it
+    def start(self) -> None:
+        """The hooks' starts (the logger opens, a continued run's logs are rewound), once; ``run``
+        and the first ``step`` call it."""
+        if not self.started:
+            self.started = True
             for hook in self.hooks:
                 hook.on_start(self)
             self.clock.restart(self.counters.frames)
+
+    def run(self) -> dict:
+        """Train until ``collector.total_frames``, a stop signal or a non-finite parameter, then
+        ``finish()``; the summary."""
+        with _ending(self), self.stop, logging_redirect_tqdm():  # log lines print above the bar
+            self.start()
             try:
                 for data in self.collector:
                     self.step(data)
@@ -236,18 +208,67 @@ class Run:
                 # Ctrl-C reaches the whole process group: it also kills the C++ compiler
                 # torch.compile runs during the first updates, which fails that update. Stop as
                 # a second signal would.
-                self._stopped_without_checkpoint("while compiling: no new checkpoint")
-                raise KeyboardInterrupt from None
+                raise KeyboardInterrupt("while compiling: no new checkpoint") from None
+        return self.finish()
+
+    def finish(self) -> dict:
+        """The hooks' ends (a final evaluation and checkpoint, each unless just done, then
+        ``summary.json``) and the run closed; the summary. A ``NonFiniteLossError`` where the run
+        failed, naming the checkpoint that holds its last good state."""
+        with _ending(self):
+            self.start()
+            metrics = {}
+            for hook in self.hooks:
+                hook.at_end(self, metrics)
+        self.close()
+        if self.failure is not None:
+            where = latest_checkpoint(self.run_dir)
+            raise NonFiniteLossError(f"{self.failure}; the last good state is saved in {where}") from None
+        with open(os.path.join(self.run_dir, SUMMARY_FILE)) as f:
+            return json.load(f)
 
     def close(self) -> None:
         """Shut the collector down (after the end's checkpoint, which holds its progress), then
-        the hooks (the logger's run, the progress bar)."""
-        self.collector.shutdown()
-        for hook in self.hooks:
-            hook.close()
+        the hooks (the logger's run, the progress bar); once."""
+        if not self.closed:
+            self.closed = True
+            self.collector.shutdown()
+            for hook in self.hooks:
+                hook.close()
 
-    def _stopped_without_checkpoint(self, how: str) -> None:
-        print(f"cbdpi: stopped at frame {self.counters.frames} {how}", file=sys.stderr)
+
+def _continue_from_checkpoint(run: Run) -> None:
+    """Restore ``run`` from its newest usable checkpoint (its replay buffer's rows included)."""
+    setting = f"resume={run.run_dir!r}"
+    if run.cfg.replay_buffer.memmap:  # the killed run's live buffer files: the checkpoint's copy wins
+        shutil.rmtree(os.path.join(run.run_dir, "replay_buffer"), ignore_errors=True)
+    folder, state, unusable = read_checkpoint(run.run_dir, run.replay_buffer, setting, resuming=True)
+    try:
+        run.load_state_dict(state)
+    except (KeyError, RuntimeError, ValueError) as err:  # missing or unexpected keys, other shapes
+        raise another_configuration(setting, folder, err) from None
+    set_aside(folder, unusable)
+
+
+@contextlib.contextmanager
+def _ending(run: Run):
+    """Every way out of ``run`` but its end closes it; a refused checkpoint write says what to do."""
+    try:
+        yield
+    except KeyboardInterrupt as stop:  # a second signal: stop now, mid-update, keeping the last checkpoint
+        how = str(stop) or "without a new checkpoint; the last one is kept"
+        print(f"cbdpi: stopped at frame {run.counters.frames} {how}", file=sys.stderr)
+        run.close()
+        raise KeyboardInterrupt from None
+    except CheckpointWriteError as err:
+        run.close()
+        then = "then continue with: " + continue_command(run.cfg, run.run_dir)
+        if latest_checkpoint(run.run_dir) is None:  # nothing to continue from
+            then = "then run the same command again"
+        raise CheckpointWriteError(f"{err}; make room (or raise the file-size limit), {then}") from None
+    except BaseException:
+        run.close()
+        raise
 
 
 def run_hooks(cfg, run_dir: str, compiled: bool, evaluation: Evaluation) -> list[Hook]:
