@@ -49,6 +49,7 @@ def stand_in_run(path, frames_before: int = 100):
         counters=RunCounters(frames=frames_before),
         learning=False,
         hooks=[EpisodeLog(str(path))],
+        start=lambda: None,
     )
 
 
