@@ -1,5 +1,5 @@
-"""Resuming a running episode by replay (cbdpi/env_state.py), for an env whose simulator carries
-state from one episode to the next (Gymnasium's Box2D envs)."""
+"""Resuming a running episode by replay (cbdpi/env_state.py): in each env family the configs hold,
+and for an env whose simulator carries state from one episode to the next (Gymnasium's Box2D envs)."""
 
 import gymnasium
 import numpy as np
@@ -36,7 +36,7 @@ def replay_matches(new_world: bool, earlier_episodes: int, seed: int) -> bool:
     assert len(state["actions"]) == 25  # mid-episode
     copy = make_env(cfg.env, 99)  # another seed and no history: only the restored state can agree
     td_copy = restore_env(copy, state)
-    if not torch.equal(td_copy["observation"], td["observation"]):
+    if not (torch.equal(td_copy["observation"], td["observation"]) and td_copy["step_count"] == td["step_count"]):
         return False
     for _ in range(40):
         action = env.action_spec.rand()
@@ -48,6 +48,30 @@ def replay_matches(new_world: bool, earlier_episodes: int, seed: int) -> bool:
         ):
             return False
     return True
+
+
+@pytest.mark.parametrize("env_name", ["Pendulum-v1", "cheetah-run"])
+def test_a_running_episode_restores_by_replay_in_a_new_env(env_name):
+    # Gymnasium's classic control and DeepMind Control; BipedalWalker (Box2D) is the harder case below
+    if env_name == "cheetah-run":
+        pytest.importorskip("dm_control")
+    cfg = compose_config([f"env={env_name}"])
+    env = make_env(cfg.env, 3)
+    torch.manual_seed(0)
+    td = env.reset()
+    for _ in range(70):  # mid-episode: Pendulum's episodes last 200 steps, cheetah-run's 1000
+        td = env.step_and_maybe_reset(env.rand_action(td))[1]
+    state = env_state(env)
+    actions = [env.action_spec.rand() for _ in range(20)]
+    copy = make_env(cfg.env, 99)  # another seed: only the restored state can make it agree
+    td_copy = restore_env(copy, state)
+    assert torch.equal(td_copy["observation"], td["observation"])
+    assert td_copy["step_count"] == td["step_count"]
+    for action in actions:
+        out, td = env.step_and_maybe_reset(td.set("action", action))
+        out_copy, td_copy = copy.step_and_maybe_reset(td_copy.set("action", action))
+        assert torch.equal(out["next", "observation"], out_copy["next", "observation"])
+        assert torch.equal(out["next", "reward"], out_copy["next", "reward"])
 
 
 @pytest.mark.parametrize("earlier_episodes, seed", [(1, 1), (3, 4)])

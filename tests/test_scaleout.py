@@ -12,7 +12,6 @@ import torch
 from omegaconf import OmegaConf
 
 from cbdpi.builders import make_env, resolve_device
-from cbdpi.env_state import env_state, restore_env
 from cbdpi.errors import ConfigError
 from cbdpi.run import train
 from cbdpi.run_dir import latest_checkpoint, running_pid
@@ -77,29 +76,6 @@ def test_deepmind_control_env_composes(tmp_path):
     assert env.observation_spec["observation"].shape == (17,)  # position (8) + velocity (9)
     summary = train(cfg, str(tmp_path))
     assert summary["frames"] == 40 and summary["updates"] == 21
-
-
-@pytest.mark.parametrize("env_name", ["Pendulum-v1", "BipedalWalker-v3", "cheetah-run"])
-def test_env_state_replay_restores_a_running_episode(env_name):
-    if env_name == "cheetah-run":
-        pytest.importorskip("dm_control")
-    cfg = compose_config([f"env={env_name}"])
-    env = make_env(cfg.env, 3)
-    torch.manual_seed(0)
-    td = env.reset()
-    for _ in range(70):  # Pendulum: one full episode is 200 steps, so this is mid-episode
-        td = env.step_and_maybe_reset(env.rand_action(td))[1]
-    state = env_state(env)
-    actions = [env.action_spec.rand() for _ in range(20)]
-    copy = make_env(cfg.env, 99)  # another seed: only the restored state can make it agree
-    td_copy = restore_env(copy, state)
-    assert torch.equal(td_copy["observation"], td["observation"])
-    assert td_copy["step_count"] == td["step_count"]
-    for action in actions:
-        out, td = env.step_and_maybe_reset(td.set("action", action))
-        out_copy, td_copy = copy.step_and_maybe_reset(td_copy.set("action", action))
-        assert torch.equal(out["next", "observation"], out_copy["next", "observation"])
-        assert torch.equal(out["next", "reward"], out_copy["next", "reward"])
 
 
 def test_devices(monkeypatch):
