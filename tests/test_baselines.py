@@ -1,6 +1,6 @@
-"""The peers CBDPI is compared with (cbdpi/baselines/): TQC, TD3, CrossQ and SAC with the zoo's
-settings. Each builds from real env specs, steps what its schedule says it steps (and nothing
-else), resumes exactly, and learns Pendulum in a short run of the real pipeline."""
+"""The peers CBDPI is compared with (cbdpi/baselines/): TQC, TD3, CrossQ, and SAC with the paper's
+and the zoo's settings. Each builds from real env specs, steps what its schedule says it steps (and
+nothing else), resumes exactly, and learns Pendulum in a short run of the real pipeline."""
 
 import json
 from pathlib import Path
@@ -9,6 +9,7 @@ import pytest
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from cbdpi.baselines.config import BASELINE_SECTIONS
 from cbdpi.baselines.crossq import ReferenceModeCrossQLoss
 from cbdpi.baselines.networks import BatchRenorm
 from cbdpi.builders import make_agent, make_env, make_replay_buffer, make_updater
@@ -76,20 +77,40 @@ def _group(keys, prefix):
     return {k for k in keys if k.startswith(prefix)}
 
 
-@pytest.mark.parametrize("algo", ["tqc", "sac_zoo"])
-def test_sac_family_steps_actor_critics_alpha_and_targets_every_update(algo):
-    _, _, _, loss, updater, buffer = _build(algo)
-    state = _snapshot(loss)
-    keys = set(state)
-    for _ in range(2):
-        updater.update(updater.sample(buffer))
-        after = _snapshot(loss)
-        changed = _changed(state, after)
-        assert _group(keys, "actor_network_params") <= changed
-        assert _group(keys, "qvalue_network_params") <= changed
-        assert _group(keys, "target_qvalue_network_params") <= changed
-        assert "log_alpha" in changed
-        state = after
+@pytest.mark.parametrize("algo", ["sac", "sac_zoo", "tqc"])
+def test_sac_family_steps_critics_actor_and_alpha_and_polyak_steps_the_targets_every_update(algo):
+    cfg, _, actor, loss, updater, buffer = _build(algo)
+    tau = cfg[BASELINE_SECTIONS[algo]].tau
+    assert (loss.target_qvalue_network_params.detach() == loss.qvalue_network_params.detach()).all()  # copies at first
+    for update in range(2):
+        batch = updater.sample(buffer)
+        assert batch.shape == (cfg.replay_buffer.batch_size,)
+        online_before = loss.qvalue_network_params.detach().clone()
+        target_before = loss.target_qvalue_network_params.detach().clone()
+        actor_before = {k: v.detach().clone() for k, v in actor.named_parameters()}
+        assert actor_before
+        loss_actor_before = loss.actor_network_params.detach().clone()
+        alpha_before = loss.log_alpha.exp().item()
+
+        metrics = updater.update(batch)
+
+        assert set(metrics.keys()) == {"loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"}
+        assert all(v.shape == () and torch.isfinite(v) for v in metrics.values())
+        assert updater.num_updates == update + 1
+        online_after = loss.qvalue_network_params.detach()
+        target_after = loss.target_qvalue_network_params.detach()
+        for key, value in online_after.items(True, True):
+            assert not torch.equal(value, online_before[key]), key
+            expected = (1 - tau) * target_before[key] + tau * value  # the Polyak step, after the critic's
+            torch.testing.assert_close(target_after[key], expected, rtol=1e-6, atol=1e-8)
+            assert not torch.equal(target_after[key], target_before[key]), key
+        for key, value in loss.actor_network_params.detach().items(True, True):
+            assert not torch.equal(value, loss_actor_before[key]), key
+        # the acting policy shares its parameters with the loss
+        for name, param in actor.named_parameters():
+            assert not torch.equal(param, actor_before[name]), name
+        assert loss.log_alpha.exp().item() != alpha_before
+        assert metrics["alpha"].item() == pytest.approx(alpha_before)  # the coefficient the losses used
 
 
 def test_td3_steps_the_critics_every_update_and_actor_and_targets_every_policy_delay():
@@ -219,11 +240,14 @@ def test_checkpoint_and_resume_continue_exactly_as_a_straight_run(tmp_path, algo
 # One short run of the real pipeline per algorithm (train(): collector, buffer, evaluation),
 # (overrides, frames, threshold). Untrained policies score -1400 to -1700 on these start states;
 # TQC and CrossQ pass -700 by 3000 frames, TD3 learns slower with these small networks (seed 0:
-# -1205 at 3000 frames, -899 at 5000, -600 at 6000), hence its longer run and lower bar.
+# -1205 at 3000 frames, -899 at 5000, -600 at 6000), hence its longer run and lower bar; the
+# paper's SAC with CPU-sized networks scored -749 at 3000 frames (seed 0), so TD3's bar, 300 above
+# the best untrained score.
 LEARNS = {
     "tqc": (["tqc.hidden=[64,64]", "tqc.lr=1e-3"], 3000, -700.0),
     "td3": (["td3.hidden=[64,64]"], 5000, -1100.0),
     "crossq": (["crossq.actor_hidden=[64,64]", "crossq.critic_hidden=[128,128]"], 3000, -700.0),
+    "sac": (["sac.hidden=[64,64]", "sac.lr=1e-3"], 3000, -1100.0),
 }
 
 

@@ -1,4 +1,5 @@
-"""The SAC baseline (cbdpi/baselines/sac.py): actor modes, one update step, checkpoint state, learning."""
+"""The SAC baseline (cbdpi/baselines/sac.py): its config, actor modes, bootstrapping, checkpoint state and
+its NaN guard. What an update steps and whether it learns: tests/test_baselines.py, with the other peers."""
 
 import copy
 
@@ -11,7 +12,6 @@ from cbdpi.baselines.sac import make_sac_agent, make_sac_updater
 from cbdpi.baselines.updater import ActorCriticUpdater
 from cbdpi.builders import make_env, make_replay_buffer
 from cbdpi.errors import NonFiniteLossError
-from cbdpi.evaluation import evaluate
 from conftest import compose_config
 
 
@@ -99,35 +99,6 @@ def test_bootstrapping_stops_on_terminated_not_truncated(cfg):
     torch.testing.assert_close(est.value_estimate(td), torch.tensor([[1.0], [1.0 + 0.99 * 10], [1.0 + 0.99 * 10]]))
 
 
-def test_one_update_steps_critics_targets_actor_and_alpha(cfg, transitions):
-    _, actor, loss, updater = _build(cfg)
-    batch = updater.sample(_batch(cfg, transitions))
-    assert batch.shape == (256,)
-    online_before = loss.qvalue_network_params.detach().clone()
-    target_before = loss.target_qvalue_network_params.detach().clone()
-    assert (target_before == online_before).all()  # SoftUpdate starts the targets as copies
-    actor_before = {k: v.detach().clone() for k, v in actor.named_parameters()}
-    alpha_before = loss.log_alpha.exp().item()
-
-    metrics = updater.update(batch)
-
-    assert set(metrics.keys()) == {"loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"}
-    assert all(v.shape == () and torch.isfinite(v) for v in metrics.values())
-    assert updater.num_updates == 1
-    online_after = loss.qvalue_network_params.detach()
-    target_after = loss.target_qvalue_network_params.detach()
-    for key, value in online_after.items(True, True):
-        assert not torch.equal(value, online_before[key]), key
-        expected = (1 - cfg.sac.tau) * target_before[key] + cfg.sac.tau * value  # Polyak step
-        torch.testing.assert_close(target_after[key], expected, rtol=1e-6, atol=1e-8)
-        assert not torch.equal(target_after[key], target_before[key]), key
-    # the acting policy shares its parameters with the loss
-    for name, param in actor.named_parameters():
-        assert not torch.equal(param, actor_before[name]), name
-    assert loss.log_alpha.exp().item() != alpha_before
-    assert metrics["alpha"].item() == pytest.approx(alpha_before)
-
-
 def test_state_dict_round_trip_reproduces_the_next_update(cfg, transitions):
     rb = _batch(cfg, transitions)
     _, _, loss_a, upd_a = _build(cfg)
@@ -173,35 +144,3 @@ def test_updater_is_sized_from_the_config(cfg):
     assert updater.batch_size == 256 and updater.target_updater.eps == pytest.approx(1 - cfg.sac.tau)
     assert set(updater.optimizers) == {"actor", "critic", "alpha"}
     assert all(group["lr"] == cfg.sac.lr for opt in updater.optimizers.values() for group in opt.param_groups)
-
-
-def _train(env, actor, updater, rb, steps, random_steps):
-    """A plain loop: uniform-random actions, then the sampling actor; one update per step after."""
-    keys = ["observation", "action", ("next", "observation"), ("next", "reward"), ("next", "terminated")]
-    td = env.reset()
-    for step in range(steps):
-        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-            td = env.rand_action(td) if step < random_steps else actor(td)
-            td, next_td = env.step_and_maybe_reset(td)
-        rb.add(td.select(*keys, ("next", "done")))
-        td = next_td
-        if step >= random_steps:
-            updater.update(updater.sample(rb))
-
-
-@pytest.mark.slow
-def test_sac_learns_pendulum_in_3000_steps():
-    """CPU-sized (64x64 nets, batch 128, lr 1e-3; ~25 s on one core). Pendulum's deterministic
-    return varies a lot with the start states, hence a margin rather than a fixed level."""
-    cfg = _compose(["sac.hidden=[64,64]", "replay_buffer.batch_size=128", "sac.lr=1e-3"])
-    env, actor, _, updater = _build(cfg)
-    eval_env = make_env(cfg.env, 10_000)
-    before = evaluate(eval_env, actor, episodes=5)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # small nets: one thread is as fast, and unaffected by a busy machine
-    try:
-        _train(env, actor, updater, make_replay_buffer(cfg), steps=3000, random_steps=500)
-    finally:
-        torch.set_num_threads(threads)
-    after = evaluate(eval_env, actor, episodes=5)
-    assert after > before + 300, (before, after)
