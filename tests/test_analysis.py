@@ -200,7 +200,9 @@ def test_training_and_per_seed_tables_hand_computed(tmp_path, monkeypatch):
     assert "train @ 0.2k" in pendulum and "falls" not in pendulum
 
 
-def test_the_command_writes_the_tables_and_the_figures_of_runs_yaml(tmp_path, capsys):
+def test_the_command_writes_the_tables_and_the_figures_of_runs_yaml(tmp_path, capsys, monkeypatch):
+    from matplotlib.image import imread
+
     for seed in range(2):
         _run(tmp_path / "runs" / "td3" / str(seed), "td3", seed, [0.0, 10.0 * seed], label="TD3 (zoo)")
         _run(tmp_path / "runs" / "sac" / str(seed), "sac", seed, [5.0, 10.0 * seed])
@@ -211,11 +213,36 @@ def test_the_command_writes_the_tables_and_the_figures_of_runs_yaml(tmp_path, ca
         }
     }
     (tmp_path / "runs" / "runs.yaml").write_text(yaml.safe_dump({"report": report}))
+    drawn = []  # (file, labels plotted) of each figure the command saves
+    real_figure = analysis.env_figure
+
+    def recording_figure(env, labels, **kwargs):
+        fig = real_figure(env, labels, **kwargs)
+        save = fig.savefig
+
+        def savefig(path, **options):
+            drawn.append((Path(path).name, sorted(labels)))
+            save(path, **options)
+
+        fig.savefig = savefig
+        return fig
+
+    monkeypatch.setattr(analysis, "env_figure", recording_figure)
     out = tmp_path / "out" / "peers"
     assert analysis.main([str(tmp_path / "runs"), "--out", str(out)]) == 0
     text = Path(f"{out}.md").read_text()
-    assert "### TD3 (zoo) against each label" in text and "### sac against" not in text
-    assert Path(f"{out}_{WALKER}.png").stat().st_size > 0 and Path(f"{out}_{WALKER}_sac.png").stat().st_size > 0
+    # TD3 (zoo), the one reference, is compared with sac (0 below 5 on both seeds at 25k); sac,
+    # not a reference, with nothing: the label tables are the evaluation's, TD3's two and the seeds'
+    label_tables = [t for t in tables(text) if t and "label" in t[0]]
+    assert len(label_tables) == 4 and "seed" in label_tables[3][0]
+    assert [r["label"] for r in label_tables[1]] == [r["label"] for r in label_tables[2]] == ["sac"]
+    assert (label_tables[1][0]["25k"], label_tables[2][0]["25k"]) == ("0.00 (2 seeds)", "-5 (2 seeds: -5 to -5)")
+    assert row(text, "budget", "50k")["best CBDPI"] == "TD3 (zoo): 5 (2 seeds: 0 to 10)"  # the reference's place
+    # one figure per entry of runs.yaml's figures, each of its labels only, named by its name
+    assert drawn == [(f"peers_{WALKER}.png", ["TD3 (zoo)"]), (f"peers_{WALKER}_sac.png", ["sac"])]
+    for name, _ in drawn:
+        image = imread(out.parent / name)  # a PNG that decodes, and not one blank colour
+        assert image.ndim == 3 and image.shape[0] > 100 and image.shape[1] > 100 and image.std() > 0, name
     report[WALKER]["references"] = ["TD3"]  # a label no run has: one line, exit status 2
     (tmp_path / "runs" / "runs.yaml").write_text(yaml.safe_dump({"report": report}))
     capsys.readouterr()

@@ -1,17 +1,32 @@
-"""The benchmark scripts' measuring parts run and report their figures (tiny sizes, in this
-process; no timing or memory figure is checked)."""
+"""The benchmark scripts' measuring parts run and measure what they report (tiny sizes, in this
+process; no timing or memory figure of the code they measure is checked)."""
 
 import argparse
+
+import numpy as np
 
 from conftest import load_benchmark
 
 
-def test_memory_benchmark_parts_report_acting_and_probe_rss():
+def test_the_memory_benchmarks_rss_readings_follow_memory_the_process_writes():
     memory = load_benchmark("memory")
-    args = argparse.Namespace(observations=100, calls=2, call_observations=10)
+    before = memory.rss_mb()
+    block = np.ones(100 * 2**20 // 8)  # 100 MB, every page written: resident
+    during = memory.rss_mb()
+    assert 90 <= during - before <= 130, (before, during)  # MB, give or take the allocator's own pages
+    reserved = np.empty(100 * 2**20 // 8)  # 100 MB never written: in the address space, not resident
+    assert memory.rss_mb() - during < 10
+    del block, reserved
+    assert memory.peak_rss_mb() >= during  # the peak covers it, however much of it malloc keeps
+
+
+def test_the_memory_benchmarks_parts_report_every_figure_for_the_sizes_asked():
+    memory = load_benchmark("memory")
+    args = argparse.Namespace(observations=100, calls=3, call_observations=10)
     act, probe = memory.part_act(args), memory.part_probe(args)
-    assert act["act_observations"] == 100 and act["act_peak_rss_mb"] >= act["act_rss_before_mb"] > 0
-    assert probe["probe_calls"] == 2 and probe["probe_rss_after_mb"] > 0
+    assert act["act_observations"] == 100 and (probe["probe_calls"], probe["probe_observations_per_call"]) == (3, 10)
+    readings = [v for k, v in {**act, **probe}.items() if k.endswith("_mb")]
+    assert len(readings) == 7 and all(isinstance(v, float) for v in readings)  # none missing (None)
 
 
 def test_the_adam_fit_benchmark_times_variants_that_take_the_same_steps():

@@ -53,8 +53,30 @@ def test_counts_follow_gradient_steps_and_critics_and_leave_the_random_stream_al
     assert update("critics=4") > update("critics=2")
 
 
-@pytest.mark.parametrize("algo", ["tqc", "sac_zoo"])
-def test_a_peer_is_counted_too(algo):
-    counts = env_step_flops(compose_config(["env=Pendulum-v1", f"algo={algo}"]))
-    assert counts["update_flops"] > 0 and counts["act_flops"] > 0
+def _mlp_flops(sizes) -> int:
+    """One sample through a multilayer perceptron of these layer sizes: its matrix products."""
+    return sum(2 * n_in * n_out for n_in, n_out in zip(sizes, sizes[1:]))
+
+
+@pytest.mark.parametrize(
+    "algo, hidden, outputs",
+    [
+        ("tqc", "tqc.hidden", 2),
+        ("sac_zoo", "sac.hidden", 2),
+        ("td3", "td3.hidden", 1),
+        ("crossq", "crossq.actor_hidden", 2),
+    ],
+)
+def test_a_peers_acting_step_is_its_actor_and_its_update_grows_with_the_batch(algo, hidden, outputs):
+    from omegaconf import OmegaConf
+
+    cfg = compose_config(["env=Pendulum-v1", f"algo={algo}"])
+    counts = env_step_flops(cfg)
+    # one Pendulum observation (3) through the actor: a Gaussian's mean and scale, or TD3's action
+    assert counts["act_flops"] == _mlp_flops([3, *OmegaConf.select(cfg, hidden), outputs])
+    batch = cfg.replay_buffer.batch_size
+    doubled = env_step_flops(
+        compose_config(["env=Pendulum-v1", f"algo={algo}", f"replay_buffer.batch_size={2 * batch}"])
+    )
+    assert doubled["update_flops"] == 2 * counts["update_flops"] > 0  # every product of an update is per sample
     assert counts["env_step_flops"] == counts["update_flops"] + counts["act_flops"]  # one update per frame

@@ -75,8 +75,11 @@ def test_a_batch_with_a_fall_the_far_end_and_the_time_limit_logs_three_rows_and_
     read = load_run(tmp_path)
     assert read.episodes_source == "episodes.csv" and read.episodes["fell"].tolist() == [1.0, 0.0, 0.0]
     assert falls_after([read], 0) == (1, 3, 1)  # (falls, episodes, seeds)
-    Run.step(run, walker_batch())  # the next batch appends, under the one header
-    assert path.read_text().count("step,") == 1 and len(path.read_text().splitlines()) == 7
+    Run.step(run, walker_batch())  # the next batch appends its three episodes under the one header
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["step"]) for r in rows] == [103, 106, 110, 113, 116, 120]
+    assert [r["ending"] for r in rows] == ["fall", "far end", "time limit"] * 2
 
 
 def test_episodes_of_batched_envs_end_at_the_env_step_of_their_time_index(tmp_path):

@@ -1,6 +1,7 @@
 """What each less-used option changes: one cheap check per option."""
 
 import copy
+import math
 from pathlib import Path
 
 import pytest
@@ -118,10 +119,24 @@ def test_updates_per_batch_runs_that_many_updates_per_collected_batch(tmp_path):
 
 
 @pytest.mark.slow
-def test_tensorboard_logger_writes_event_files(tmp_path):
+def test_tensorboard_logger_records_the_training_scalars_at_their_frames(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
     train(_tiny("logger.backend=tensorboard"), str(tmp_path))
-    events = list(Path(tmp_path).rglob("events.out.tfevents.*"))
-    assert events and events[0].stat().st_size > 0
+    [events] = Path(tmp_path).rglob("events.out.tfevents.*")
+    accumulator = EventAccumulator(str(events))
+    accumulator.Reload()
+    # every logger.log_interval (10) frames from the first update (frame 20): the update count then
+    assert [(e.step, e.value) for e in accumulator.Scalars("train/updates")] == [
+        (20, 1.0),
+        (30, 11.0),
+        (40, 21.0),
+        (50, 31.0),
+        (60, 41.0),
+    ]
+    for tag in ("train/loss_critic", "train/loss_actor", "train/loss_vae"):
+        scalars = accumulator.Scalars(tag)
+        assert [e.step for e in scalars] == [20, 30, 40, 50, 60] and all(math.isfinite(e.value) for e in scalars), tag
 
 
 def test_a_run_driven_batch_by_batch_is_the_run_train_py_makes(tmp_path):

@@ -1,12 +1,15 @@
 """train.py end to end: Hydra composition of the real configs with tiny overrides."""
 
+import csv
 import json
+import math
 import os
 import re
 import subprocess
 import sys
 
 import pytest
+import yaml
 from omegaconf import OmegaConf
 
 from cbdpi.builders import check_action_spec
@@ -33,15 +36,32 @@ def test_bipedal_walker_csv_run_end_to_end(tmp_path):
     assert machine["cpu"] == cpu_model() and machine["logical_cpus"] == os.cpu_count()
     assert 0 < machine["core_share"] <= 1.2
     scalars = run_dir / "cbdpi_BipedalWalker-v3" / "scalars"
-    logged = ("train/loss_critic", "train/loss_actor", "train/loss_vae", "eval/return", "eval/ended_early")
-    for name in (*logged, "eval/episode_length", "perf/env_steps_per_s"):
-        assert (scalars / f"{name}.csv").stat().st_size > 0, name
+
+    def logged(name):
+        with open(scalars / f"{name}.csv") as f:
+            return [(int(step), float(value)) for step, value in csv.reader(f)]
+
+    # the training metrics every logger.log_interval (10) frames from the first update (frame 20)
+    for name in ("train/loss_critic", "train/loss_actor", "train/loss_vae", "perf/env_steps_per_s"):
+        rows = logged(name)
+        assert [step for step, _ in rows] == [20, 30, 40, 50, 60] and all(math.isfinite(v) for _, v in rows), name
+    assert logged("train/updates") == [(20, 1.0), (30, 11.0), (40, 21.0), (50, 31.0), (60, 41.0)]
+    assert all(v > 0 for _, v in logged("perf/env_steps_per_s"))
+    # each evaluation: the return the summary holds, and its one episode's length and ending
+    assert logged("eval/return") == [tuple(e) for e in summary["eval_returns"]]
+    assert [step for step, _ in logged("eval/episode_length")] == [30, 60]
+    assert all(1 <= length <= 1600 for _, length in logged("eval/episode_length"))  # BipedalWalker's time limit
+    assert [step for step, _ in logged("eval/ended_early")] == [30, 60]
+    assert {v for _, v in logged("eval/ended_early")} <= {0.0, 1.0}  # the share of its 1 episode
     assert latest_checkpoint(str(run_dir)).endswith("000000060")  # the final one
     # checkpoint.keep=2: the one before it stays to fall back on, the older ones are removed
     assert sorted(os.listdir(run_dir / "checkpoints")) == ["000000040", "000000060", "LATEST"]
-    assert "critics: 2" in (run_dir / "config.yaml").read_text()
+    # the configuration it ran with, as a resumed run and the analysis read it back
+    saved = OmegaConf.load(run_dir / "config.yaml")
+    assert (saved.env.name, saved.critics, saved.replay_buffer.batch_size) == ("BipedalWalker-v3", 2, 16)
+    assert (saved.collector.total_frames, saved.compile) == (60, False)
     # its name in the analysis: the algo and the overrides that change what it measures
-    label = OmegaConf.load(run_dir / "config.yaml").label
+    label = saved.label
     assert label.split()[0] == "cbdpi" and "critics=2" in label.split() and "seed=0" not in label
     # the code that ran it: this checkout's commit, +dirty where tracked files differ from it
     if (ROOT / ".git").exists():
@@ -172,16 +192,48 @@ def test_compile_falls_back_to_eager_without_a_cpp_compiler(monkeypatch, capsys)
     assert "compile=true needs a C++ compiler" in capsys.readouterr().err
 
 
-def test_help_describes_the_main_settings(tmp_path):
+def _help_sections(text: str) -> dict[str, list[str]]:
+    """``python train.py --help``'s blocks by their heading (a line ending in a colon, its text
+    before any parenthesis); a blank line ends a block."""
+    sections, current = {}, None
+    for line in text.splitlines():
+        if not line.strip():
+            current = None
+        elif current is None and line.endswith(":"):
+            current = sections.setdefault(line.split(" (")[0].rstrip(":"), [])
+        elif current is not None:
+            current.append(line)
+    return sections
+
+
+def test_help_names_real_settings_with_their_defaults_and_every_config_groups_options(tmp_path):
     result = run_train(["--help"], tmp_path, timeout=120)
-    assert result.returncode == 0
-    for setting in (
-        "critics=16",
-        "precision=fp32|bf16",
-        "resume=RUN_DIR",
-        "algo: cbdpi, crossq, sac, sac_zoo, td3, tqc",
-    ):
-        assert setting in result.stdout, setting
+    assert result.returncode == 0, result.stderr[-2000:]
+    sections = _help_sections(result.stdout)
+    defaults = compose_config([])
+    missing = object()
+    named = []
+    for line in sections["Main settings"]:  # "  key=value [key=value]   what it does"
+        for setting in re.split(r"\s{2,}", line.strip())[0].split():
+            key, shown = setting.split("=", 1)
+            named.append(key)
+            default = OmegaConf.select(defaults, key, default=missing)
+            assert default is not missing, f"--help names {key}, which is no setting"
+            if shown in ("N", "NAME", "RUN_DIR"):  # a placeholder, not a default
+                continue
+            options = shown.split("|")
+            assert yaml.safe_load(options[0]) == default, (setting, default)  # the default, first
+            if key == "algo":  # a config group: its options are conf/algo/'s files
+                assert set(options) == {p.stem for p in (ROOT / "conf" / "algo").glob("*.yaml")}, line
+            elif len(options) > 1:  # every alternative offered is a value the schema takes
+                for option in options:
+                    assert OmegaConf.select(compose_config([setting.split("=")[0] + "=" + option]), key) == option
+    for key in ("critics", "seed", "collector.total_frames", "replay_buffer.batch_size", "resume", "device"):
+        assert key in named, f"--help does not name {key}"
+    groups = dict(line.split(": ", 1) for line in sections["Config groups"])
+    assert set(groups) == {p.name for p in (ROOT / "conf").iterdir() if p.is_dir() and p.name != "hydra"}
+    for group, options in groups.items():
+        assert options.split(", ") == sorted(p.stem for p in (ROOT / "conf" / group).glob("*.yaml")), group
 
 
 def test_help_and_bad_values_are_answered_without_loading_torch(tmp_path):
