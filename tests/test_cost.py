@@ -8,7 +8,11 @@ from torch.utils.flop_counter import FlopCounterMode
 from cbdpi.cost import MatmulFlops, env_step_flops
 from conftest import compose_config
 
+# small, so that the counting (a Python hook on every operator) takes a second: the tests compare counts
 SMALL = ["env=Pendulum-v1", "critics=2", "replay_buffer.batch_size=16", "actor.num_candidates=64"]
+SMALL += ["network.critic_hidden=[32]", "network.actor_hidden=[32]", "network.vae_hidden=[32]"]
+SMALL += ["loss.num_greedy_samples=16", "loss.num_vae_samples=4"]
+SMALL += ["schedule.actor_gradient_steps=2", "schedule.vae_gradient_steps=2"]
 
 
 def test_a_linear_layer_forward_and_backward_counted_by_hand():

@@ -27,7 +27,17 @@ def _eval(env, actor, episodes=200):
         return torch.stack([env.rollout(1, actor)["next", "reward"].sum() for _ in range(episodes)]).mean().item()
 
 
-def test_short_training_run_improves_on_an_easy_task():
+@pytest.fixture
+def one_thread():
+    """Small networks: one torch thread is as fast, and a busy machine's other processes do not
+    stall an OpenMP pool (with two threads beside other jobs, an update here took 10x as long)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_short_training_run_improves_on_an_easy_task(one_thread):
     env = ReachTargetEnv()
     box = ActionBox(env.action_spec.space.low, env.action_spec.space.high)
     actor_network = DiscriminatorNetwork(2, 2, [32])

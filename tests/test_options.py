@@ -108,7 +108,8 @@ def test_kl_reduction_sum_is_latent_dim_times_the_mean():
 
 
 def _tiny(*extra):
-    return compose_config(["env=Pendulum-v1", *TINY, "eval.interval=0", "checkpoint.interval=0", *extra])
+    # threads=1: tiny networks, as fast on one thread, and no OpenMP pool stalled by a busy machine
+    return compose_config(["env=Pendulum-v1", *TINY, "threads=1", "eval.interval=0", "checkpoint.interval=0", *extra])
 
 
 @pytest.mark.slow
@@ -142,7 +143,7 @@ def test_tensorboard_logger_records_the_training_scalars_at_their_frames(tmp_pat
 def test_a_run_driven_batch_by_batch_is_the_run_train_py_makes(tmp_path):
     from cbdpi.run import Run
 
-    cfg = compose_config(["env=Pendulum-v1", *TINY])
+    cfg = compose_config(["env=Pendulum-v1", *TINY, "threads=1"])
     run = Run(cfg, str(tmp_path))
     for data in run.collector:
         run.step(data)
