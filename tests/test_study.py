@@ -150,6 +150,8 @@ def test_a_trial_scores_the_mean_of_its_seeds_and_fails_with_any_of_them(tmp_pat
 def test_a_sensitivity_study_runs_one_setting_around_the_best_trial_and_draws_its_curve(
     two_objective_sweep, tmp_path, capsys
 ):
+    from matplotlib.image import imread
+
     path, stored = two_objective_sweep
     assert study.main([str(path), "--sensitivity", "critics=1,2,4"]) == 0
     arguments = capsys.readouterr().out.split()
@@ -188,7 +190,9 @@ def test_a_sensitivity_study_runs_one_setting_around_the_best_trial_and_draws_it
     pareto, importances, curve = fig.axes
     (front,) = pareto.get_lines()[-1:]
     assert list(front.get_xdata()) == [p["gflops"] for p in report["pareto"]]
-    assert curve.get_xlabel() == "critics" and (tmp_path / "study.png").is_file()
+    assert curve.get_xlabel() == "critics"
+    saved = imread(tmp_path / "study.png")  # the figure drawn: 3 panels of 4.2 x 3.6 inches at 90 dpi
+    assert saved.shape[:2] == (324, 1134) and saved.std() > 0
 
 
 def _rows(table: str) -> list[list[str]]:
