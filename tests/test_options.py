@@ -1,6 +1,7 @@
 """What each less-used option changes: one cheap check per option."""
 
 import copy
+import math
 from pathlib import Path
 
 import pytest
@@ -107,7 +108,8 @@ def test_kl_reduction_sum_is_latent_dim_times_the_mean():
 
 
 def _tiny(*extra):
-    return compose_config(["env=Pendulum-v1", *TINY, "eval.interval=0", "checkpoint.interval=0", *extra])
+    # threads=1: tiny networks, as fast on one thread, and no OpenMP pool stalled by a busy machine
+    return compose_config(["env=Pendulum-v1", *TINY, "threads=1", "eval.interval=0", "checkpoint.interval=0", *extra])
 
 
 @pytest.mark.slow
@@ -118,16 +120,30 @@ def test_updates_per_batch_runs_that_many_updates_per_collected_batch(tmp_path):
 
 
 @pytest.mark.slow
-def test_tensorboard_logger_writes_event_files(tmp_path):
+def test_tensorboard_logger_records_the_training_scalars_at_their_frames(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
     train(_tiny("logger.backend=tensorboard"), str(tmp_path))
-    events = list(Path(tmp_path).rglob("events.out.tfevents.*"))
-    assert events and events[0].stat().st_size > 0
+    [events] = Path(tmp_path).rglob("events.out.tfevents.*")
+    accumulator = EventAccumulator(str(events))
+    accumulator.Reload()
+    # every logger.log_interval (10) frames from the first update (frame 20): the update count then
+    assert [(e.step, e.value) for e in accumulator.Scalars("train/updates")] == [
+        (20, 1.0),
+        (30, 11.0),
+        (40, 21.0),
+        (50, 31.0),
+        (60, 41.0),
+    ]
+    for tag in ("train/loss_critic", "train/loss_actor", "train/loss_vae"):
+        scalars = accumulator.Scalars(tag)
+        assert [e.step for e in scalars] == [20, 30, 40, 50, 60] and all(math.isfinite(e.value) for e in scalars), tag
 
 
 def test_a_run_driven_batch_by_batch_is_the_run_train_py_makes(tmp_path):
     from cbdpi.run import Run
 
-    cfg = compose_config(["env=Pendulum-v1", *TINY])
+    cfg = compose_config(["env=Pendulum-v1", *TINY, "threads=1"])
     run = Run(cfg, str(tmp_path))
     for data in run.collector:
         run.step(data)
