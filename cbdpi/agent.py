@@ -117,7 +117,8 @@ def restore_agent(run_dir: str, *, compile: bool | None = False, with_buffer: bo
     try:
         actor, loss = make_actor_and_loss(cfg, env)
         updater = make_updater(cfg, loss)
-        replay_buffer = make_replay_buffer(cfg, None, env)
+        # its rows only where asked for: an empty buffer needs no room, so it is not checked for any
+        replay_buffer = make_replay_buffer(cfg, None, env if with_buffer else None)
         folder, state, _ = read_checkpoint(run_dir, replay_buffer if with_buffer else None, setting=repr(run_dir))
         try:
             loss.load_state_dict(state["loss"])

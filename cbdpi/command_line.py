@@ -126,7 +126,8 @@ def _check_buildable(configs: list[DictConfig]) -> None:
 
     checked = set()
     for cfg in configs:
-        key = OmegaConf.to_yaml(OmegaConf.masked_copy(cfg, ["env", "device", "replay_buffer", "seed"]))
+        # what the checks read: a sweep over seeds (or anything else) builds its env once
+        key = OmegaConf.to_yaml(OmegaConf.masked_copy(cfg, ["env", "device", "replay_buffer"]))
         if key not in checked:
             check_buildable(cfg)
             checked.add(key)
