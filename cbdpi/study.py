@@ -11,12 +11,14 @@ only the trials in flight.
     python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --figure docs/study_Pendulum-v1.png
     python -m cbdpi.study docs/runs/studies/cbdpi_Pendulum-v1 --markdown   # from an export: its tables
 
-A one-setting sensitivity curve around the best trial is a grid study of its own, every other
-setting at the best trial's value (``--sensitivity`` prints the arguments; ``--figure`` draws
-each ``<sweep dir>/sensitivity_<setting>`` it finds):
+A one-setting sensitivity curve around the best trial is a plain Hydra sweep over that setting's
+values and the study's seeds, every other setting at the best trial's value, in
+``<sweep dir>/sensitivity_<setting>`` (``--sensitivity NAME`` or ``NAME=V1,V2`` prints its
+arguments, ``--sensitivity-top K`` those of the K settings that explain the most of the return;
+``--figure`` draws each curve found):
 
-    python train.py -m +search=cbdpi_Pendulum-v1 hydra/launcher=joblib hydra.launcher.n_jobs=2 \
-        $(python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --sensitivity critics=1,2,4,8)
+    python train.py -m hydra/launcher=joblib hydra.launcher.n_jobs=2 \
+        $(python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --sensitivity critics=1,2,4)
 
 ``--export`` writes ``study.json`` (the report, with each setting's search distribution) and
 copies the runs' small files (``cbdpi.export``: logs, configs, summaries, trial.json). ``--restore`` makes a new
@@ -33,6 +35,7 @@ import argparse
 import glob
 import json
 import os
+import shutil
 import sys
 from collections.abc import Sequence
 
@@ -85,6 +88,7 @@ def trial_records(sweep_dir: str) -> list[dict]:
         with open(path) as f:
             record = json.load(f)
         record["settings"] = dict(o.split("=", 1) for o in record["overrides"])
+        record["directory"] = os.path.dirname(path)
         # wall time, where the seeds' summaries are there: machine- and load-dependent, unlike the
         # counted GFLOPs, but what small networks cost is mostly per-step overhead FLOPs miss
         speeds = []
@@ -188,7 +192,9 @@ def export_study(study, sweep_dir: str, out_dir: str) -> str:
 
 def restore_study(export_dir: str, sweep_dir: str) -> int:
     """A new ``<sweep_dir>/optuna.db`` holding the complete trials of ``<export_dir>/study.json``
-    (their numbers, settings and objectives); the number of trials restored."""
+    (their numbers, settings and objectives), and the export's run files copied back (trials'
+    seeds, finished sensitivity runs, which ``resume=auto`` then skips); the number of trials
+    restored."""
     import optuna
     from optuna.distributions import json_to_distribution
 
@@ -215,51 +221,142 @@ def restore_study(export_dir: str, sweep_dir: str) -> int:
                 user_attrs={"restored_from": trial["number"], "seeds": trial.get("seeds")},
             )
         )
+    shutil.copytree(export_dir, sweep_dir, dirs_exist_ok=True, ignore=shutil.ignore_patterns(EXPORT_FILE))
     return len(saved.get("trials", []))
 
 
+def sensitivity_values(distribution, best):
+    """The values a sensitivity curve tries around ``best``, from the setting's search
+    ``distribution`` (the best value itself excluded: the study measured it): every other choice of
+    a categorical setting; best / 10, / 3 and x 3 of a log-scaled one (x 3 may leave the searched
+    range: a best value at its edge asks whether further is better); the range's ends and the
+    midpoints to best of a linear one. Floats to 3 significant digits."""
+    from optuna.distributions import CategoricalDistribution, LogUniformDistribution
+
+    if isinstance(distribution, CategoricalDistribution):
+        return [c for c in distribution.choices if c != best]
+    low, high = distribution.low, distribution.high
+    if isinstance(distribution, LogUniformDistribution):
+        values = [best / 10, best / 3, best * 3]
+        values = [v for v in values if v >= low / 3]  # not far below the range either
+    else:
+        values = [low, (low + best) / 2, (best + high) / 2, high]
+    return sorted({float(f"{v:.3g}") for v in values} - {float(f"{best:.3g}")})
+
+
+SENSITIVITY_RUN_SETTINGS = (  # what a study's search file sets for its runs, carried to the grid
+    "collector.total_frames",
+    "eval.interval",
+    "eval.episodes",
+    "checkpoint.interval",
+    "threads",
+)
+
+
+def _run_config(run_dir: str) -> dict:
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_container(OmegaConf.load(os.path.join(run_dir, "config.yaml")))
+
+
+def _setting(config: dict, name: str):
+    for key in name.split("."):
+        config = config[key]
+    return config
+
+
 def sensitivity_arguments(study, sweep_dir: str, setting: str) -> list[str]:
-    """``train.py -m`` arguments of a grid study over ``setting`` (``name=v1,v2,...``) with every
-    other searched setting at the best trial's value, in ``<sweep dir>/sensitivity_<name>``."""
+    """``train.py -m`` arguments of a one-setting sensitivity sweep around the best trial:
+    ``setting`` is ``NAME=V1,V2,...`` or ``NAME`` (values by ``sensitivity_values``). Every other
+    searched setting stays at the best trial's value; the env, budget and evaluation are the
+    study's, the seeds the study's seeds, each run in ``<sweep dir>/sensitivity_<name>/<value>/
+    seed_<n>``. A plain Hydra sweep (``resume=auto``: the same command continues it): a grid is
+    no search, and Optuna's grid sampler cannot end an ask-and-tell study."""
+    from omegaconf import OmegaConf
+
     from cbdpi.errors import ConfigError
 
     name, _, values = setting.partition("=")
     trial = best_trial(study)  # not study_report: its importances are not needed here
     if trial is None:
         raise ConfigError(f"{sweep_dir!r}: no complete trial yet")
-    best = dict(o.split("=", 1) for o in _overrides(trial.params))
-    if name not in best or not values:
+    if name not in trial.params:
         raise ConfigError(
-            f"--sensitivity {setting!r}: give one of the study's settings as NAME=V1,V2,... ({sorted(best)})"
+            f"--sensitivity {setting!r}: give one of the study's settings as NAME or NAME=V1,V2,... "
+            f"({sorted(trial.params)})"
         )
+    if not values:
+        values = ",".join(str(v) for v in sensitivity_values(trial.distributions[name], trial.params[name]))
+    record = _record(trial, trial_records(sweep_dir))
+    runs = sorted(glob.glob(os.path.join(record["directory"], "seed_*", "config.yaml"))) if record else []
+    if not runs:
+        raise ConfigError(f"{sweep_dir!r}: the best trial's runs (their config.yaml) are not there")
+    run = os.path.dirname(runs[0])
+    config = _run_config(run)
+    hydra = OmegaConf.load(os.path.join(run, ".hydra", "hydra.yaml")).hydra
+    seeds = sorted(record["seeds"], key=int) if record.get("seeds") else [str(config["seed"])]
     directory = os.path.join(os.path.abspath(sweep_dir), SENSITIVITY_PREFIX + name)
     return [
-        *(f"{k}={v}" for k, v in best.items() if k != name),
-        f"{name}=choice({values})",
-        "hydra/sweeper/sampler=grid",
-        f"hydra.sweeper.study_name={study.study_name}_{name}",
+        f"env={hydra.runtime.choices.env}",
+        *(f"{k}={_setting(config, k)}" for k in SENSITIVITY_RUN_SETTINGS),
+        "resume=auto",
+        *(o for o in _overrides(trial.params) if not o.startswith(f"{name}=")),
+        f"{name}={values}",
+        f"seed={','.join(seeds)}",
         f"hydra.sweep.dir={directory}",
+        f"hydra.sweep.subdir=${{{name}}}/seed_${{seed}}",
     ]
 
 
 def sensitivity_curves(sweep_dir: str) -> dict[str, list[tuple]]:
-    """Per setting with a ``sensitivity_<setting>`` grid study: ``(value, mean, lowest, highest)``
-    of its complete trials (the seeds' mean and range), in the order of the values."""
-    from optuna.trial import TrialState
-
+    """Per setting with a ``sensitivity_<setting>`` sweep: ``(value, mean, lowest, highest)`` of
+    the objective over each value's finished seeds, the best trial's own value (from the study)
+    among them, in the order of the values. A value some of whose seeds have not finished is left
+    out."""
     curves = {}
-    for folder in sorted(glob.glob(os.path.join(sweep_dir, SENSITIVITY_PREFIX + "*"))):
-        if not os.path.isfile(os.path.join(folder, STORAGE_FILE)):
-            continue
+    folders = sorted(glob.glob(os.path.join(sweep_dir, SENSITIVITY_PREFIX + "*")))
+    if not folders:
+        return curves
+    study = load_study(sweep_dir)
+    best = best_trial(study)
+    best_seeds = _seeds(best, trial_records(sweep_dir)) if best else None
+    for folder in folders:
         name = os.path.basename(folder)[len(SENSITIVITY_PREFIX) :]
-        records = trial_records(folder)
-        points = []
-        for t in load_study(folder).get_trials(deepcopy=False):
-            seeds = _seeds(t, records) if t.state == TrialState.COMPLETE else None
-            if seeds:
-                points.append((t.params[name], t.values[0], min(seeds.values()), max(seeds.values())))
+        by_value: dict = {}
+        for run in sorted(glob.glob(os.path.join(folder, "*", "seed_*"))):
+            if not os.path.isfile(os.path.join(run, "config.yaml")):
+                continue
+            value = _setting(_run_config(run), name)
+            by_value.setdefault(value, []).append(_finished_objective(run))
+        if best_seeds and name in best.params:
+            by_value[best.params[name]] = list(best_seeds.values())
+        points = [
+            (v, sum(objectives) / len(objectives), min(objectives), max(objectives))
+            for v, objectives in by_value.items()
+            if objectives and None not in objectives
+        ]
         curves[name] = sorted(points, key=lambda p: p[0])
     return curves
+
+
+def _finished_objective(run_dir: str) -> float | None:
+    """The objective of a run that finished its budget (summary.json), else None."""
+    path = os.path.join(run_dir, "summary.json")
+    if not os.path.isfile(path):
+        return None
+    with open(path) as f:
+        summary = json.load(f)
+    if summary.get("interrupted") or summary.get("error") or summary.get("objective") is None:
+        return None
+    return summary["objective"]
+
+
+def sensitivity_top(study, sweep_dir: str, count: int) -> list[list[str]]:
+    """The sensitivity sweeps' arguments of the ``count`` settings whose value explains the most
+    of the return (the study's importances), automatic values each."""
+    report = study_report(study, sweep_dir)
+    names = list(report.get("importances", {}).get("return", {}))[:count]
+    return [sensitivity_arguments(study, sweep_dir, name) for name in names]
 
 
 def study_figure(report: dict, path: str):
@@ -378,6 +475,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--sensitivity", metavar="NAME=V1,V2", help="print a grid study's arguments around the best trial"
     )
     what.add_argument(
+        "--sensitivity-top",
+        metavar="K",
+        type=int,
+        help="print the sensitivity sweeps' arguments of the K most important settings, one line each",
+    )
+    what.add_argument(
         "--figure", metavar="PNG", help="draw the trials, the Pareto front, importances and sensitivities"
     )
     what.add_argument("--markdown", action="store_true", help="print the study's tables as markdown")
@@ -404,6 +507,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         if args.sensitivity:
             print(" ".join(sensitivity_arguments(study, args.sweep_dir, args.sensitivity)))
+            return 0
+        if args.sensitivity_top:
+            for arguments in sensitivity_top(study, args.sweep_dir, args.sensitivity_top):
+                print(" ".join(arguments))
             return 0
         if args.figure or args.markdown:
             full = {**study_report(study, args.sweep_dir), "sensitivity": sensitivity_curves(args.sweep_dir)}

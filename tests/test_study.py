@@ -46,6 +46,15 @@ def test_a_directory_without_a_study_is_a_one_line_error(tmp_path, capsys):
     )
 
 
+def _write_run_config(run, *, seed, alpha, critics, total_frames=100):
+    """A run's config.yaml and .hydra/hydra.yaml, with what a sensitivity sweep reads of them."""
+    (run / "config.yaml").write_text(
+        f"seed: {seed}\ncritics: {critics}\nthreads: 1\nloss: {{alpha: {alpha}}}\n"
+        f"collector: {{total_frames: {total_frames}}}\neval: {{interval: 50, episodes: 2}}\ncheckpoint: {{interval: 0}}\n"
+    )
+    (run / ".hydra" / "hydra.yaml").write_text("hydra:\n  runtime:\n    choices: {env: Pendulum-v1}\n")
+
+
 @pytest.fixture
 def two_objective_sweep(tmp_path):
     """A study of return against compute with a known answer: the return grows with loss.alpha
@@ -62,8 +71,10 @@ def two_objective_sweep(tmp_path):
         overrides = [f"loss.alpha={alpha}", f"critics={critics}", "env=Pendulum-v1"]
         (folder / "trial.json").write_text(json.dumps({"overrides": overrides, "seeds": seeds}))
         for seed, seconds in (("0", 2.0 * critics), ("1", 4.0 * critics)):  # each seed's run, 100 frames
-            (folder / f"seed_{seed}").mkdir()
-            (folder / f"seed_{seed}" / "summary.json").write_text(json.dumps({"seconds": seconds, "frames": 100}))
+            run = folder / f"seed_{seed}"
+            (run / ".hydra").mkdir(parents=True)
+            (run / "summary.json").write_text(json.dumps({"seconds": seconds, "frames": 100}))
+            _write_run_config(run, seed=int(seed), alpha=alpha, critics=critics)
         return 100 * alpha, 0.5 * critics
 
     stored.optimize(objective, n_trials=16)
@@ -103,8 +114,9 @@ def test_an_exported_study_restores_into_a_new_directory_and_reports_the_same(tw
     assert sorted((t.params["critics"], t.params["loss.alpha"], tuple(t.values)) for t in restored.trials) == sorted(
         (t.params["critics"], t.params["loss.alpha"], tuple(t.values)) for t in stored.trials
     )
-    original, again = study.study_report(stored), study.study_report(restored)
+    original, again = study.study_report(stored, str(path)), study.study_report(restored, str(fresh))
     assert again["best"]["overrides"] == original["best"]["overrides"]
+    assert again["best"]["seeds"] == original["best"]["seeds"]  # the trials' files came back too
     assert [p["overrides"] for p in again["pareto"]] == [p["overrides"] for p in original["pareto"]]
     # a second restore would mix two studies in one file
     assert study.main([str(fresh), "--restore", str(export)]) == 2
@@ -147,52 +159,89 @@ def test_a_trial_scores_the_mean_of_its_seeds_and_fails_with_any_of_them(tmp_pat
     assert trial_return(seeds, ("critics=2",), [0, 1, 2], objectives=1).status == JobStatus.FAILED
 
 
-def test_a_sensitivity_study_runs_one_setting_around_the_best_trial_and_draws_its_curve(
+def test_a_sensitivity_sweep_varies_one_setting_around_the_best_trial_and_draws_its_curve(
     two_objective_sweep, tmp_path, capsys
 ):
     from matplotlib.image import imread
 
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from cbdpi.agent import compose_config
+    from cbdpi.hydra_internals import sweep_jobs
+
     path, stored = two_objective_sweep
+    best = max(stored.trials, key=lambda t: t.values[0])
+    alpha = best.params["loss.alpha"]
     assert study.main([str(path), "--sensitivity", "critics=1,2,4"]) == 0
     arguments = capsys.readouterr().out.split()
-    best = max(stored.trials, key=lambda t: t.values[0])
     assert arguments == [
-        f"loss.alpha={best.params['loss.alpha']}",
-        "critics=choice(1,2,4)",
-        "hydra/sweeper/sampler=grid",
-        "hydra.sweeper.study_name=cbdpi_Pendulum-v1_critics",
+        "env=Pendulum-v1",  # the study's env, budget and evaluation, read from the best trial's run
+        "collector.total_frames=100",
+        "eval.interval=50",
+        "eval.episodes=2",
+        "checkpoint.interval=0",
+        "threads=1",
+        "resume=auto",
+        f"loss.alpha={alpha}",
+        "critics=1,2,4",
+        "seed=0,1",
         f"hydra.sweep.dir={path / 'sensitivity_critics'}",
+        "hydra.sweep.subdir=${critics}/seed_${seed}",
     ]
+    jobs = sweep_jobs(
+        OverridesParser.create().parse_overrides(arguments[:-2])
+    )  # a plain Hydra sweep: every value with every seed
+    assert len(jobs) == 6
+    cfg = compose_config(jobs[-1])
+    assert (cfg.critics, cfg.seed, cfg.loss.alpha, cfg.collector.total_frames) == (4, 1, alpha, 100)
     assert study.main([str(path), "--sensitivity", "gamma=0.9"]) == 2  # not a setting of the study
     assert "give one of the study's settings" in capsys.readouterr().err
 
-    # the grid study those arguments make, by hand: each critics value's seeds
+    # values chosen for it: the other choices of a categorical setting; a linear one's ends and
+    # the midpoints to the best value
+    assert study.main([str(path), "--sensitivity", "critics"]) == 0
+    others = [c for c in (1, 2, 4, 8) if c != best.params["critics"]]
+    assert f"critics={','.join(map(str, others))}" in capsys.readouterr().out.split()
+    assert study.main([str(path), "--sensitivity-top", "1"]) == 0  # alpha explains the return
+    (line,) = capsys.readouterr().out.splitlines()
+    expected = sorted({0.05, float(f"{(0.05 + alpha) / 2:.3g}"), float(f"{(alpha + 1) / 2:.3g}"), 1.0})
+    assert f"loss.alpha={','.join(map(str, expected))}" in line.split()
+
+    # the runs those arguments make, by hand: each value's seeds; the best trial's own value comes
+    # from the study, and a value whose seeds have not all finished is left out
     grid = path / "sensitivity_critics"
-    grid.mkdir()
-    storage = f"sqlite:///{grid / 'optuna.db'}"
-    stored_grid = optuna.create_study(study_name="grid", storage=storage, directions=["maximize", "minimize"])
-    for n, critics in enumerate([4, 1, 2]):
-        seeds = {"0": 10.0 * critics, "1": 10.0 * critics + 4}
-        folder = grid / f"trial_{n}"
-        folder.mkdir()
-        (folder / "trial.json").write_text(json.dumps({"overrides": [f"critics={critics}"], "seeds": seeds}))
-        distribution = optuna.distributions.CategoricalDistribution([1, 2, 4])
-        stored_grid.add_trial(
-            optuna.trial.create_trial(
-                params={"critics": critics}, distributions={"critics": distribution}, values=[10.0 * critics + 2, 1.0]
-            )
-        )
-    assert study.sensitivity_curves(str(path)) == {
-        "critics": [(1, 12.0, 10.0, 14.0), (2, 22.0, 20.0, 24.0), (4, 42.0, 40.0, 44.0)]
-    }
+    for critics in (1, 2, 4, 8):
+        for seed in (0, 1):
+            run = grid / str(critics) / f"seed_{seed}"
+            (run / ".hydra").mkdir(parents=True)
+            _write_run_config(run, seed=seed, alpha=alpha, critics=critics)
+            if critics == best.params["critics"] or (critics == 8 and seed == 1):
+                continue  # the best's value is not rerun; critics=8 has a seed still running
+            objective = 10.0 * critics + 4 * seed
+            (run / "summary.json").write_text(json.dumps({"objective": objective, "interrupted": False}))
+    curve = study.sensitivity_curves(str(path))["critics"]
+    expected = [(c, 10.0 * c + 2, 10.0 * c, 10.0 * c + 4) for c in (1, 2, 4) if c != best.params["critics"]]
+    if best.params["critics"] != 8:
+        expected.append((best.params["critics"], 100 * alpha, 100 * alpha - 1, 100 * alpha + 1))
+    assert [p[0] for p in curve] == [p[0] for p in sorted(expected)]
+    assert [v for p in curve for v in p[1:]] == pytest.approx([v for p in sorted(expected) for v in p[1:]])
     report = {**study.study_report(stored, str(path)), "sensitivity": study.sensitivity_curves(str(path))}
     fig = study.study_figure(report, str(tmp_path / "study.png"))
-    pareto, importances, curve = fig.axes
+    pareto, importances, curve_axes = fig.axes
     (front,) = pareto.get_lines()[-1:]
     assert list(front.get_xdata()) == [p["gflops"] for p in report["pareto"]]
-    assert curve.get_xlabel() == "critics"
+    assert curve_axes.get_xlabel() == "critics"
     saved = imread(tmp_path / "study.png")  # the figure drawn: 3 panels of 4.2 x 3.6 inches at 90 dpi
     assert saved.shape[:2] == (324, 1134) and saved.std() > 0
+
+
+def test_sensitivity_values_around_a_log_scaled_best_reach_past_the_searched_range():
+    from optuna.distributions import LogUniformDistribution
+
+    # a learning rate best at its range's top: x 3 asks whether higher is better still
+    assert study.sensitivity_values(LogUniformDistribution(3e-5, 3e-3), 0.00288) == [0.000288, 0.00096, 0.00864]
+    # near the bottom: best / 10 would fall far below the range and is left out
+    assert study.sensitivity_values(LogUniformDistribution(3e-5, 3e-3), 4e-5) == [1.33e-05, 0.00012]
 
 
 def _rows(table: str) -> list[list[str]]:
