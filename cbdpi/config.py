@@ -179,7 +179,17 @@ OmegaConf.register_new_resolver(
     "run_dir", lambda resume, fresh: fresh if resume in (None, "auto") else resume, replace=True
 )
 OmegaConf.register_new_resolver("output_subdir", _output_subdir, replace=True)
+
+
 # a short name for a set of overrides (an Optuna trial's directory)
+def _rule(setting: str, *, _root_: DictConfig):
+    from cbdpi.rule import rule_value  # the probe builds an env: imported only where a setting is derived
+
+    return rule_value(setting, _root_)
+
+
+# conf/config.yaml's ${rule:<setting>}: a setting the rule for a new env derives (cbdpi/rule.py)
+OmegaConf.register_new_resolver("rule", _rule, replace=True)
 OmegaConf.register_new_resolver("digest", lambda text: hashlib.sha1(str(text).encode()).hexdigest()[:12], replace=True)
 
 # the roles of what a command line may set outside the schema: Hydra's own settings, and the grid
@@ -268,10 +278,23 @@ def _noun(annotation) -> str | None:
     return noun if inner is annotation else f"null or {noun}"
 
 
+def _resolver_error(err: BaseException) -> ConfigError | None:
+    """The ``ConfigError`` a resolver raised, where OmegaConf's error wraps one."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        seen.add(id(err))
+        if isinstance(err, ConfigError):
+            return err
+        err = err.__cause__ or err.__context__
+    return None
+
+
 def omegaconf_error_message(err: OmegaConfBaseException, given: Mapping | None = None) -> str:
     """OmegaConf's (multi-line) error as one line naming the setting: ``setting=value: reason``.
     ``given`` maps settings to the values the command line gave them (OmegaConf's error holds the
     converted part only, e.g. one element of a list)."""
+    if (own := _resolver_error(err)) is not None:  # a resolver's own error (${rule:...}): it names its setting
+        return str(own)
     key = err.full_key or str(err.key or "")
     setting = re.sub(r"\[\d+\]$", "", key)
     if given is not None and setting in given:

@@ -55,6 +55,7 @@ from cbdpi.hooks import (
 from cbdpi.machine import resolve_device
 from cbdpi.process import StopRequest, code_version
 from cbdpi.resume import continue_command, finished_error, finished_frames
+from cbdpi.rule import describe_rule
 from cbdpi.run_lock import run_lock
 
 log = logging.getLogger("cbdpi")
@@ -107,6 +108,8 @@ class Run:
             _continue_from_checkpoint(self)
         OmegaConf.save(cfg, os.path.join(run_dir, "config.yaml"), resolve=True)
         log.info("%s %s: %s", "resuming" if resume else "starting", run_dir, describe(self))
+        if cfg.algo == "cbdpi" and (derived := describe_rule(cfg)):
+            log.info(derived)
 
     def learning_state(self) -> dict:
         return {"loss": self.loss.state_dict(), "updater": self.updater.state_dict(), "rng": rng_state()}

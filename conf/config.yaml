@@ -60,7 +60,7 @@ loss:
   alpha: 0.1             # critic learning rate of Eq. 4 (4.2)
   gamma: 0.99            # not stated by the paper (13)
   actor_lambda: 0.1      # lambda of Eq. 5 (4.2)
-  rho: 4.0               # advantage range of the dueling head (3.2.2, 4.2); scale it to the rewards
+  rho: ${rule:loss.rho}  # advantage range of the dueling head (3.2.2; 4.2: 4): the rule scales it to the rewards (cbdpi/rule.py)
   num_greedy_samples: 200  # uniform actions per state for the greedy step (4.2)
   num_vae_samples: 50      # decoder samples per next state for V(s') (4.2)
   greedy_q: min          # min (3.3's equation) | q_a (Algorithm 1)

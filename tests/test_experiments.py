@@ -16,7 +16,12 @@ from cbdpi.checkpoint_layout import latest_checkpoint
 from cbdpi.config import validate_config
 from conftest import ROOT, TINY, compose_config, run_train, train_command, train_env
 
-EXPERIMENTS = sorted(p.stem for p in (ROOT / "conf" / "experiment").glob("*.yaml"))
+# the grids (an experiment file with a sweep); +experiment=paper is settings only (tests/test_rule.py)
+EXPERIMENTS = sorted(
+    p.stem
+    for p in (ROOT / "conf" / "experiment").glob("*.yaml")
+    if "sweeper" in yaml.safe_load(p.read_text()).get("hydra", {})
+)
 
 
 def _jobs(name: str) -> list[list[str]]:

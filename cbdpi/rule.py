@@ -1,0 +1,146 @@
+"""The rule for a new environment: the settings of CBDPI that depend on the env, as functions of
+what a short probe of it measures (``cbdpi.probe``: sizes, reward scale, episode lengths).
+
+A setting the rule derives defaults to ``${rule:<setting>}`` in ``conf/config.yaml``; an env file
+or the command line that gives the setting wins, and ``+experiment=paper`` gives the paper's
+values instead. The probe runs once per env configuration and process (2000 uniform-random steps,
+seeded, so a rule's value is the same on every machine), only when a derived setting is read.
+
+    python -m cbdpi.rule env.name=Hopper-v5     # the probe's facts and each derived setting, one JSON line
+
+Each entry names the facts it reads and says why; docs/rule.md has the evidence for each and
+what the studies left to the env files.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+
+from omegaconf import DictConfig, OmegaConf
+
+PAPER_RHO = 4.0  # 4.2: the paper's rho, on BipedalWalker-v3
+
+
+def _significant(value: float, digits: int = 2) -> float:
+    """``value`` to ``digits`` significant digits: a derived setting that does not move with the
+    last bits of a simulator's floats."""
+    return float(f"{value:.{digits}g}")
+
+
+@dataclass(frozen=True)
+class Derived:
+    """One setting the rule derives: its value from the probe's facts, and why."""
+
+    setting: str
+    reads: tuple[str, ...]  # the probe's facts it depends on (cbdpi.probe.probe_env's keys)
+    value: Callable[[dict], float | int]
+    why: str
+
+
+RULE: tuple[Derived, ...] = (
+    Derived(
+        "loss.rho",
+        ("reward_spread",),
+        lambda facts: max(PAPER_RHO, _significant(2.5 * facts["reward_spread"])),
+        "the dueling head's advantage range (3.2.2): 2.5 x the spread (p95 - p5) of the per-step "
+        "rewards of random play, the episodes' last steps left out, and at least the paper's 4",
+    ),
+)
+RULED = {d.setting: d for d in RULE}
+
+
+def _env_key(env: DictConfig) -> str:
+    return json.dumps(OmegaConf.to_container(env, resolve=True), sort_keys=True)
+
+
+@lru_cache(maxsize=32)
+def _facts(env_key: str) -> dict:
+    from cbdpi.probe import probe_env
+
+    return probe_env(OmegaConf.create({"env": json.loads(env_key)}))
+
+
+def env_facts(env: DictConfig) -> dict:
+    """The probe's facts of the env configuration ``env`` (``cfg.env``), once per process."""
+    from cbdpi.errors import ConfigError
+
+    try:
+        return _facts(_env_key(env))
+    except ConfigError:
+        raise
+    except Exception as err:  # an env that does not build or step: the setting the rule needed says so
+        raise ConfigError(
+            f"env.name={env.get('name')}: the rule (cbdpi/rule.py) probes the env to derive its settings, "
+            f"and the probe failed ({type(err).__name__}: {err}); give the settings it derives "
+            f"({', '.join(RULED)}) or +experiment=paper"
+        ) from err
+
+
+def rule_value(setting: str, root: DictConfig) -> float | int:
+    """The value the rule gives ``setting`` for the env of the configuration ``root``."""
+    from cbdpi.errors import ConfigError
+
+    if setting not in RULED:
+        raise ConfigError(f"${{rule:{setting}}}: the rule derives {', '.join(RULED)}, not {setting}")
+    return RULED[setting].value(env_facts(root.env))
+
+
+def derived_settings(cfg: DictConfig) -> dict[str, dict]:
+    """Each setting the rule derives for ``cfg``'s env: its value, the facts it read, whether
+    the configuration takes it (``in_use``: false where an env file, the command line or
+    ``+experiment=paper`` gives the setting), the value the configuration has, and why."""
+    facts = env_facts(cfg.env)
+    return {
+        d.setting: {
+            "value": d.value(facts),
+            "facts": {name: facts[name] for name in d.reads},
+            "in_use": _interpolated(cfg, d.setting),
+            "configured": OmegaConf.select(cfg, d.setting),
+            "why": d.why,
+        }
+        for d in RULE
+    }
+
+
+def describe_rule(cfg: DictConfig) -> str | None:
+    """A run's log line of the settings the rule gave it (None where it gave none)."""
+    ruled = [d for d in RULE if _interpolated(cfg, d.setting)]
+    if not ruled:
+        return None
+    facts = env_facts(cfg.env)
+    parts = [f"{d.setting}={d.value(facts)} ({', '.join(f'{n} {facts[n]:.3g}' for n in d.reads)})" for d in ruled]
+    return "rule for the env (cbdpi/rule.py, probed): " + "; ".join(parts)
+
+
+def _interpolated(cfg: DictConfig, setting: str) -> bool:
+    """Whether ``setting`` is still the rule's interpolation (no file or override replaced it)."""
+    parent, _, key = setting.rpartition(".")
+    node = OmegaConf.select(cfg, parent) if parent else cfg
+    return OmegaConf.is_interpolation(node, key) and "rule:" in str(node._get_node(key)._value())
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    import argparse
+
+    from cbdpi.agent import compose_config
+    from cbdpi.errors import ConfigError
+
+    parser = argparse.ArgumentParser(prog="python -m cbdpi.rule", description=__doc__.splitlines()[0])
+    parser.add_argument("overrides", nargs="*", help="train.py settings (env=..., env.name=...)")
+    args = parser.parse_args(argv)
+    try:
+        cfg = compose_config(args.overrides)
+        report = {"env": cfg.env.name, "facts": env_facts(cfg.env), "settings": derived_settings(cfg)}
+    except ConfigError as err:
+        print(f"cbdpi: error: {err}", file=sys.stderr)
+        return 2
+    print(json.dumps(report))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
