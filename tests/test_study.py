@@ -162,9 +162,8 @@ def test_a_trial_scores_the_mean_of_its_seeds_and_fails_with_any_of_them(tmp_pat
 def test_a_sensitivity_sweep_varies_one_setting_around_the_best_trial_and_draws_its_curve(
     two_objective_sweep, tmp_path, capsys
 ):
-    from matplotlib.image import imread
-
     from hydra.core.override_parser.overrides_parser import OverridesParser
+    from matplotlib.image import imread
 
     from cbdpi.agent import compose_config
     from cbdpi.hydra_internals import sweep_jobs
