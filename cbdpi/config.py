@@ -404,6 +404,13 @@ def _validate(cfg: Mapping) -> None:
         name = BASELINE_SECTIONS[cfg.algo]
         require(cfg[name] is not None, name, f"must be set for algo={cfg.algo} (conf/algo/{cfg.algo}.yaml)", None)
         validate_baseline_section(name, cfg[name])
+        tuned_for = cfg[name].tuned_for
+        if tuned_for is not None and tuned_for != cfg.env.name:  # env.name= over another env's file
+            raise ConfigError(
+                f"env.name={cfg.env.name}: algo={cfg.algo} has the zoo's settings for {tuned_for} "
+                f"(conf/algo_env/{cfg.algo}_{tuned_for}.yaml, picked by the env file); pick the env by its file "
+                f"(env=..., conf/env/) or train with {cfg.algo}'s defaults (~algo_env)"
+            )
     env, num_envs = cfg.env, cfg.env.num_envs
     require(num_envs >= 1, "env.num_envs", "must be >= 1", num_envs)
     steps = env.max_episode_steps

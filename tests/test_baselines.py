@@ -273,3 +273,25 @@ def test_learns_pendulum_in_a_short_run(tmp_path, algo):
     )
     summary = train(cfg, str(tmp_path))
     assert summary["last_eval_return"] > threshold, summary["eval_returns"]
+
+
+@pytest.mark.parametrize("algo", ["tqc", "sac_zoo", "td3", "crossq"])
+def test_another_envs_tuned_settings_are_refused_and_the_algorithms_defaults_one_override_away(algo):
+    from cbdpi.config import validate_config
+    from cbdpi.errors import ConfigError
+
+    section = BASELINE_SECTIONS[algo]
+    # env.name= over the default env file would have trained with BipedalWalker-v3's tuned values
+    with pytest.raises(ConfigError) as refused:
+        validate_config(compose_config(["env.name=Pendulum-v1", f"algo={algo}"]))
+    assert str(refused.value) == (
+        f"env.name=Pendulum-v1: algo={algo} has the zoo's settings for BipedalWalker-v3 "
+        f"(conf/algo_env/{algo}_BipedalWalker-v3.yaml, picked by the env file); pick the env by its file "
+        f"(env=..., conf/env/) or train with {algo}'s defaults (~algo_env)"
+    )
+    plain = compose_config(["env.name=Pendulum-v1", f"algo={algo}", "~algo_env"])
+    validate_config(plain)
+    assert plain[section].tuned_for is None and plain[section].gamma == 0.99  # the library's default
+    tuned = compose_config(["env=Pendulum-v1", f"algo={algo}"])
+    validate_config(tuned)
+    assert tuned[section].tuned_for == "Pendulum-v1"

@@ -25,6 +25,7 @@ class SACConfig:
     target_entropy: Any = MISSING  # "auto" or a number (OmegaConf 2.3 has no Union[str, float])
     num_qvalue_nets: int = MISSING
     scale_lb: float = MISSING
+    tuned_for: str | None = None  # the env whose tuned values conf/algo_env/ gave this section
 
 
 @dataclass
@@ -44,6 +45,7 @@ class TD3Config:
     policy_noise: float = MISSING  # target policy smoothing (half-widths)
     noise_clip: float = MISSING
     policy_delay: int = MISSING
+    tuned_for: str | None = None  # the env whose tuned values conf/algo_env/ gave this section
 
 
 @dataclass
@@ -60,6 +62,7 @@ class CrossQConfig:
     scale_lb: float = MISSING
     renorm_momentum: float = MISSING
     renorm_warmup: int = MISSING  # training passes of a layer before batch renormalisation starts
+    tuned_for: str | None = None  # the env whose tuned values conf/algo_env/ gave this section
 
 
 def validate_baseline_section(name: str, section) -> None:

@@ -7,4 +7,4 @@
 replay_buffer: {capacity: 300_000, batch_size: 256}
 collector: {frames_per_batch: 50, init_random_frames: 10_000}
 schedule: {updates_per_batch: 50}
-crossq: {gamma: 0.98, critic_hidden: [512, 512]}
+crossq: {tuned_for: BipedalWalker-v3, gamma: 0.98, critic_hidden: [512, 512]}

@@ -6,4 +6,4 @@
 replay_buffer: {capacity: 300_000, batch_size: 256}
 collector: {frames_per_batch: 50, init_random_frames: 10_000}
 schedule: {updates_per_batch: 50}
-sac: {hidden: [400, 300], lr: 7.3e-4, gamma: 0.98, tau: 0.02}
+sac: {tuned_for: BipedalWalker-v3, hidden: [400, 300], lr: 7.3e-4, gamma: 0.98, tau: 0.02}

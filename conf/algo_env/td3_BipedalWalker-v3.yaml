@@ -6,4 +6,4 @@
 replay_buffer: {capacity: 200_000, batch_size: 256}
 collector: {frames_per_batch: 50, init_random_frames: 10_000}
 schedule: {updates_per_batch: 50}
-td3: {gamma: 0.98, exploration_noise: 0.1}
+td3: {tuned_for: BipedalWalker-v3, gamma: 0.98, exploration_noise: 0.1}

@@ -3,4 +3,4 @@
 # [64, 64] (gSDE not used here). 50/50 instead: the same rate, evaluations on the 1k grid.
 collector: {frames_per_batch: 50}
 schedule: {updates_per_batch: 50}
-tqc: {hidden: [64, 64], lr: 1.0e-3}
+tqc: {tuned_for: Pendulum-v1, hidden: [64, 64], lr: 1.0e-3}
