@@ -11,7 +11,7 @@ from cbdpi.rule import RULED, derived_settings
 from conftest import ROOT, TINY, compose_config, run_train
 
 ENV_FILES = sorted(p.stem for p in (ROOT / "conf" / "env").glob("*.yaml"))
-NEEDS = {"InvertedPendulum-v5": "mujoco", "cheetah-run": "dm_control"}
+NEEDS = {"InvertedPendulum-v5": "mujoco", "Hopper-v5": "mujoco", "Swimmer-v5": "mujoco", "cheetah-run": "dm_control"}
 
 
 def test_rho_is_two_and_a_half_reward_spreads_and_never_below_the_papers_4():
