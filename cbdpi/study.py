@@ -10,6 +10,7 @@ only the trials in flight.
     python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --restore docs/runs/studies/cbdpi_Pendulum-v1
     python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --figure docs/study_Pendulum-v1.png
     python -m cbdpi.study docs/runs/studies/cbdpi_Pendulum-v1 --markdown   # from an export: its tables
+    python -m cbdpi.study docs/runs/studies/cbdpi_Pendulum-v1 --transfer docs/runs/studies/cbdpi_<env> ...
 
 A one-setting sensitivity curve around the best trial is a plain Hydra sweep over that setting's
 values and the study's seeds, every other setting at the best trial's value, in
@@ -461,6 +462,73 @@ def study_markdown(report: dict) -> str:
     return "\n".join(lines)
 
 
+def _agreement(values: list) -> str:
+    """How far apart the studies' best values of one setting are: ``same``, ``N x`` (the largest
+    over the smallest, for positive numbers) or ``differ``."""
+    if len(set(map(str, values))) == 1:
+        return "same"
+    if all(isinstance(v, int | float) and not isinstance(v, bool) and v > 0 for v in values):
+        return f"{max(values) / min(values):.1f} x"
+    return "differ"
+
+
+def transfer_table(reports: Sequence[dict], scales: dict[str, float] | None = None):
+    """What transfers across envs (pandas): per searched setting, each study's best value and the
+    setting's importance rank for the return there (1: explains the most), and how far apart the
+    best values are. ``scales``: per study, a reward scale (the probe's reward spread) that puts
+    ``loss.rho`` in the rule's units too (rho per reward spread)."""
+    import pandas as pd
+
+    rows: dict[str, dict] = {}
+    for report in reports:
+        best = dict(o.split("=", 1) for o in report["best"]["overrides"])
+        ranks = {k: i + 1 for i, k in enumerate(report.get("importances", {}).get("return", {}))}
+        for name, value in best.items():
+            rows.setdefault(name, {})[report["study"]] = (_number(value), ranks.get(name))
+        if scales and report["study"] in scales:
+            rho = _number(best["loss.rho"]) / scales[report["study"]]
+            rows.setdefault("loss.rho / reward spread", {})[report["study"]] = (rho, ranks.get("loss.rho"))
+    table = {}
+    for name, per_study in rows.items():
+        cells = {
+            study: f"{_short(str(v))} (#{rank})" if rank else _short(str(v)) for study, (v, rank) in per_study.items()
+        }
+        cells["best values"] = _agreement([v for v, _ in per_study.values()]) if len(per_study) > 1 else "one study"
+        table[name] = cells
+    return pd.DataFrame(table).T
+
+
+def _number(value: str):
+    try:
+        number = float(value)
+    except ValueError:
+        return value.strip("'")
+    return int(number) if number.is_integer() and "." not in value and "e" not in value else number
+
+
+def _reward_spreads(reports: Sequence[dict]) -> dict[str, float]:
+    """Per study named ``cbdpi_<env file>``, the probe's reward spread of that env (cbdpi.rule)."""
+    from cbdpi.agent import compose_config
+    from cbdpi.rule import env_facts
+
+    spreads = {}
+    for report in reports:
+        env = report["study"].removeprefix("cbdpi_")
+        spread = env_facts(compose_config([f"env={env}"]).env)["reward_spread"]
+        if spread > 0:
+            spreads[report["study"]] = spread
+    return spreads
+
+
+def _study_report(path: str) -> dict:
+    """A study's report: an export's study.json, or a sweep directory's study."""
+    exported = os.path.join(path, EXPORT_FILE)
+    if os.path.isfile(exported) and not os.path.isfile(os.path.join(path, STORAGE_FILE)):
+        with open(exported) as f:
+            return json.load(f)
+    return study_report(load_study(path), path)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from cbdpi.errors import ConfigError
 
@@ -484,8 +552,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--figure", metavar="PNG", help="draw the trials, the Pareto front, importances and sensitivities"
     )
     what.add_argument("--markdown", action="store_true", help="print the study's tables as markdown")
+    what.add_argument(
+        "--transfer",
+        nargs="+",
+        metavar="STUDY",
+        help="with more studies (exports or sweep directories): the table of what transfers across envs",
+    )
     args = parser.parse_args(argv)
     try:
+        if args.transfer:
+            reports = [_study_report(p) for p in [args.sweep_dir, *args.transfer]]
+            print(transfer_table(reports, _reward_spreads(reports)).to_markdown())
+            return 0
         if args.restore:
             count = restore_study(args.restore, args.sweep_dir)
             print(f"cbdpi: {count} complete trials restored into {args.sweep_dir}", file=sys.stderr)

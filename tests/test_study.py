@@ -282,3 +282,23 @@ def test_a_study_without_seeds_or_with_one_twice_is_one_line_before_anything_sta
         check_command_line(args, str(ROOT / "conf"))
     assert str(err.value) == message
     check_command_line([*args[:-1], "hydra.sweeper.seeds=[0,1]"], str(ROOT / "conf"))  # distinct seeds pass
+
+
+def test_the_transfer_table_sets_each_envs_best_value_and_rank_beside_how_far_apart_they_are():
+    def report(name, rho, critics, greedy, ranks):
+        return {
+            "study": name,
+            "best": {"overrides": [f"loss.rho={rho}", f"critics={critics}", f"loss.greedy_q='{greedy}'"]},
+            "importances": {"return": dict.fromkeys(ranks, 0.1)},
+        }
+
+    pendulum = report("cbdpi_Pendulum-v1", 40.0, 4, "min", ["critics", "loss.rho", "loss.greedy_q"])
+    lander = report("cbdpi_LunarLanderContinuous-v3", 10.0, 4, "q_a", ["loss.greedy_q", "critics", "loss.rho"])
+    table = study.transfer_table(
+        [pendulum, lander], scales={"cbdpi_Pendulum-v1": 10.0, "cbdpi_LunarLanderContinuous-v3": 2.5}
+    )
+    assert table.loc["critics"].tolist() == ["4 (#1)", "4 (#2)", "same"]
+    assert table.loc["loss.rho"].tolist() == ["40 (#2)", "10 (#3)", "4.0 x"]
+    assert table.loc["loss.greedy_q"].tolist() == ["min (#3)", "q_a (#1)", "differ"]
+    # in the rule's units rho agrees where the raw values are 4 x apart: 4 reward spreads on both
+    assert table.loc["loss.rho / reward spread"].tolist() == ["4 (#2)", "4 (#3)", "same"]
