@@ -120,7 +120,7 @@ def _interpolated(cfg: DictConfig, setting: str) -> bool:
     """Whether ``setting`` is still the rule's interpolation (no file or override replaced it)."""
     parent, _, key = setting.rpartition(".")
     node = OmegaConf.select(cfg, parent) if parent else cfg
-    return OmegaConf.is_interpolation(node, key) and "rule:" in str(node._get_node(key)._value())
+    return OmegaConf.is_interpolation(node, key) and str(OmegaConf.to_container(node)[key]).startswith("${rule:")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
