@@ -181,7 +181,6 @@ OmegaConf.register_new_resolver(
 OmegaConf.register_new_resolver("output_subdir", _output_subdir, replace=True)
 
 
-# a short name for a set of overrides (an Optuna trial's directory)
 def _rule(setting: str, *, _root_: DictConfig):
     from cbdpi.rule import rule_value  # the probe builds an env: imported only where a setting is derived
 
@@ -190,6 +189,7 @@ def _rule(setting: str, *, _root_: DictConfig):
 
 # conf/config.yaml's ${rule:<setting>}: a setting the rule for a new env derives (cbdpi/rule.py)
 OmegaConf.register_new_resolver("rule", _rule, replace=True)
+# a short name for a set of overrides (an Optuna trial's directory)
 OmegaConf.register_new_resolver("digest", lambda text: hashlib.sha1(str(text).encode()).hexdigest()[:12], replace=True)
 
 # the roles of what a command line may set outside the schema: Hydra's own settings, and the grid
