@@ -43,7 +43,8 @@ from collections.abc import Sequence
 STORAGE_FILE = "optuna.db"  # conf/search/: the study lives in its sweep directory
 TRIAL_FILE = "trial.json"  # hydra_plugins/cbdpi_study: a trial's seeds' values and its cost
 EXPORT_FILE = "study.json"
-SENSITIVITY_PREFIX = "sensitivity_"  # <sweep dir>/sensitivity_<setting>: a grid study around the best trial
+SENSITIVITY_PREFIX = "sensitivity_"  # <sweep dir>/sensitivity_<setting>: a sweep around the best trial
+FRESH_SEEDS_DIR = "best_fresh_seeds"  # <sweep dir>/best_fresh_seeds/seed_<n>: the best trial on other seeds
 
 
 def check_seeds(seeds) -> list[int]:
@@ -178,7 +179,11 @@ def export_study(study, sweep_dir: str, out_dir: str) -> str:
 
     from cbdpi.export import export_results
 
-    report = {**study_report(study, sweep_dir), "sensitivity": sensitivity_curves(sweep_dir)}
+    report = {
+        **study_report(study, sweep_dir),
+        "sensitivity": sensitivity_curves(sweep_dir),
+        "fresh_seeds": fresh_seed_results(study, sweep_dir),
+    }
     distributions = {}
     for t in study.get_trials(deepcopy=False):
         if t.state == TrialState.COMPLETE:
@@ -273,7 +278,6 @@ def sensitivity_arguments(study, sweep_dir: str, setting: str) -> list[str]:
     study's, the seeds the study's seeds, each run in ``<sweep dir>/sensitivity_<name>/<value>/
     seed_<n>``. A plain Hydra sweep (``resume=auto``: the same command continues it): a grid is
     no search, and Optuna's grid sampler cannot end an ask-and-tell study."""
-    from omegaconf import OmegaConf
 
     from cbdpi.errors import ConfigError
 
@@ -288,6 +292,25 @@ def sensitivity_arguments(study, sweep_dir: str, setting: str) -> list[str]:
         )
     if not values:
         values = ",".join(str(v) for v in sensitivity_values(trial.distributions[name], trial.params[name]))
+    base, seeds = _best_trial_runs(trial, sweep_dir)
+    directory = os.path.join(os.path.abspath(sweep_dir), SENSITIVITY_PREFIX + name)
+    return [
+        *base,
+        *(o for o in _overrides(trial.params) if not o.startswith(f"{name}=")),
+        f"{name}={values}",
+        f"seed={','.join(seeds)}",
+        f"hydra.sweep.dir={directory}",
+        f"hydra.sweep.subdir=${{{name}}}/seed_${{seed}}",
+    ]
+
+
+def _best_trial_runs(trial, sweep_dir: str) -> tuple[list[str], list[str]]:
+    """What a run like one of ``trial``'s needs beside its searched settings (the study's env,
+    budget and evaluation, read from its first seed's run; ``resume=auto``), and its seeds."""
+    from omegaconf import OmegaConf
+
+    from cbdpi.errors import ConfigError
+
     record = _record(trial, trial_records(sweep_dir))
     runs = sorted(glob.glob(os.path.join(record["directory"], "seed_*", "config.yaml"))) if record else []
     if not runs:
@@ -296,17 +319,52 @@ def sensitivity_arguments(study, sweep_dir: str, setting: str) -> list[str]:
     config = _run_config(run)
     hydra = OmegaConf.load(os.path.join(run, ".hydra", "hydra.yaml")).hydra
     seeds = sorted(record["seeds"], key=int) if record.get("seeds") else [str(config["seed"])]
-    directory = os.path.join(os.path.abspath(sweep_dir), SENSITIVITY_PREFIX + name)
-    return [
+    base = [
         f"env={hydra.runtime.choices.env}",
         *(f"{k}={_setting(config, k)}" for k in SENSITIVITY_RUN_SETTINGS),
         "resume=auto",
-        *(o for o in _overrides(trial.params) if not o.startswith(f"{name}=")),
-        f"{name}={values}",
-        f"seed={','.join(seeds)}",
-        f"hydra.sweep.dir={directory}",
-        f"hydra.sweep.subdir=${{{name}}}/seed_${{seed}}",
     ]
+    return base, seeds
+
+
+def fresh_seed_arguments(study, sweep_dir: str, seeds: str) -> list[str]:
+    """``train.py -m`` arguments of the best trial on other seeds (``"3,4,5,6,7"``), each run in
+    ``<sweep dir>/best_fresh_seeds/seed_<n>``: what the best trial is worth where the search did
+    not pick it for its seeds' luck."""
+    from cbdpi.errors import ConfigError
+
+    trial = best_trial(study)
+    if trial is None:
+        raise ConfigError(f"{sweep_dir!r}: no complete trial yet")
+    given = [s.strip() for s in seeds.split(",")]
+    if not all(s.isdigit() for s in given):
+        raise ConfigError(f"--fresh-seeds {seeds!r}: give the seeds as N,N,... (integers >= 0)")
+    base, searched = _best_trial_runs(trial, sweep_dir)
+    if set(given) & set(searched):
+        raise ConfigError(f"--fresh-seeds {seeds!r}: the study ran seeds {','.join(searched)}; fresh ones are others")
+    return [
+        *base,
+        *_overrides(trial.params),
+        f"seed={','.join(given)}",
+        f"hydra.sweep.dir={os.path.join(os.path.abspath(sweep_dir), FRESH_SEEDS_DIR)}",
+        "hydra.sweep.subdir=seed_${seed}",
+    ]
+
+
+def fresh_seed_results(study, sweep_dir: str) -> dict[str, float]:
+    """The objective of each finished run of the best trial on fresh seeds (``--fresh-seeds``),
+    by seed; runs of other settings (an earlier best trial's) are left out."""
+    trial = best_trial(study)
+    results = {}
+    for run in sorted(glob.glob(os.path.join(sweep_dir, FRESH_SEEDS_DIR, "seed_*"))):
+        if trial is None or not os.path.isfile(os.path.join(run, "config.yaml")):
+            continue
+        config = _run_config(run)
+        if all(str(_setting(config, k)) == str(v) for k, v in trial.params.items()):
+            objective = _finished_objective(run)
+            if objective is not None:
+                results[str(config["seed"])] = objective
+    return results
 
 
 def sensitivity_curves(sweep_dir: str) -> dict[str, list[tuple]]:
@@ -439,6 +497,13 @@ def study_markdown(report: dict) -> str:
     }
     table = pd.DataFrame({"best trial": {**rows, **settings}})
     lines += ["", f"The best trial (number {best['number']}):", "", table.to_markdown()]
+    if fresh := report.get("fresh_seeds"):
+        values = list(fresh.values())
+        lines += [
+            "",
+            f"The best trial on {len(values)} fresh seeds ({', '.join(sorted(fresh, key=int))}: not the ones it was "
+            f"picked on): mean {sum(values) / len(values):.0f} [{min(values):.0f}, {max(values):.0f}].",
+        ]
     if report.get("pareto"):
         front = pd.DataFrame(
             [
@@ -548,6 +613,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         type=int,
         help="print the sensitivity sweeps' arguments of the K most important settings, one line each",
     )
+    what.add_argument("--fresh-seeds", metavar="N,N", help="print the arguments of the best trial on other seeds")
     what.add_argument(
         "--figure", metavar="PNG", help="draw the trials, the Pareto front, importances and sensitivities"
     )
@@ -586,12 +652,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.sensitivity:
             print(" ".join(sensitivity_arguments(study, args.sweep_dir, args.sensitivity)))
             return 0
+        if args.fresh_seeds:
+            print(" ".join(fresh_seed_arguments(study, args.sweep_dir, args.fresh_seeds)))
+            return 0
         if args.sensitivity_top:
             for arguments in sensitivity_top(study, args.sweep_dir, args.sensitivity_top):
                 print(" ".join(arguments))
             return 0
         if args.figure or args.markdown:
-            full = {**study_report(study, args.sweep_dir), "sensitivity": sensitivity_curves(args.sweep_dir)}
+            full = {
+                **study_report(study, args.sweep_dir),
+                "sensitivity": sensitivity_curves(args.sweep_dir),
+                "fresh_seeds": fresh_seed_results(study, args.sweep_dir),
+            }
             if args.figure:
                 study_figure(full, args.figure)
             else:

@@ -302,3 +302,35 @@ def test_the_transfer_table_sets_each_envs_best_value_and_rank_beside_how_far_ap
     assert table.loc["loss.greedy_q"].tolist() == ["min (#3)", "q_a (#1)", "differ"]
     # in the rule's units rho agrees where the raw values are 4 x apart: 4 reward spreads on both
     assert table.loc["loss.rho / reward spread"].tolist() == ["4 (#2)", "4 (#3)", "same"]
+
+
+def test_the_best_trial_on_fresh_seeds_is_reported_beside_the_seeds_it_was_picked_on(two_objective_sweep, capsys):
+    path, stored = two_objective_sweep
+    best = max(stored.trials, key=lambda t: t.values[0])
+    alpha, critics = best.params["loss.alpha"], best.params["critics"]
+    assert study.main([str(path), "--fresh-seeds", "3,4"]) == 0
+    arguments = capsys.readouterr().out.split()
+    assert arguments[-3:] == [
+        "seed=3,4",
+        f"hydra.sweep.dir={path / 'best_fresh_seeds'}",
+        "hydra.sweep.subdir=seed_${seed}",
+    ]
+    assert f"loss.alpha={alpha}" in arguments and f"critics={critics}" in arguments
+    assert study.main([str(path), "--fresh-seeds", "1,3"]) == 2  # seed 1 is one the study ran
+    assert "fresh ones are others" in capsys.readouterr().err
+
+    for seed, objective in ((3, 50.0), (4, 70.0), (5, None)):  # seed 5 still running
+        run = path / "best_fresh_seeds" / f"seed_{seed}"
+        (run / ".hydra").mkdir(parents=True)
+        _write_run_config(run, seed=seed, alpha=alpha, critics=critics)
+        if objective is not None:
+            (run / "summary.json").write_text(json.dumps({"objective": objective, "interrupted": False}))
+    other = path / "best_fresh_seeds" / "seed_6"  # a run of other settings: not the best trial's
+    (other / ".hydra").mkdir(parents=True)
+    _write_run_config(other, seed=6, alpha=alpha / 2, critics=critics)
+    (other / "summary.json").write_text(json.dumps({"objective": 0.0, "interrupted": False}))
+    assert study.fresh_seed_results(stored, str(path)) == {"3": 50.0, "4": 70.0}
+    assert study.main([str(path), "--markdown"]) == 0
+    assert "The best trial on 2 fresh seeds (3, 4: not the ones it was picked on): mean 60 [50, 70]." in (
+        capsys.readouterr().out
+    )
