@@ -11,6 +11,7 @@ only the trials in flight.
     python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --figure docs/study_Pendulum-v1.png
     python -m cbdpi.study docs/runs/studies/cbdpi_Pendulum-v1 --markdown   # from an export: its tables
     python -m cbdpi.study docs/runs/studies/cbdpi_Pendulum-v1 --transfer docs/runs/studies/cbdpi_<env> ...
+    python -m cbdpi.study docs/runs/studies/cbdpi_Pendulum-v1 --document docs/studies.md --transfer ...
 
 A one-setting sensitivity curve around the best trial is a plain Hydra sweep over that setting's
 values and the study's seeds, every other setting at the best trial's value, in
@@ -550,7 +551,7 @@ def transfer_table(reports: Sequence[dict], scales: dict[str, float] | None = No
         ranks = {k: i + 1 for i, k in enumerate(report.get("importances", {}).get("return", {}))}
         for name, value in best.items():
             rows.setdefault(name, {})[report["study"]] = (_number(value), ranks.get(name))
-        if scales and report["study"] in scales:
+        if scales and report["study"] in scales and "loss.rho" in best:
             rho = _number(best["loss.rho"]) / scales[report["study"]]
             rows.setdefault("loss.rho / reward spread", {})[report["study"]] = (rho, ranks.get("loss.rho"))
     table = {}
@@ -594,6 +595,48 @@ def _study_report(path: str) -> dict:
     return study_report(load_study(path), path)
 
 
+def write_document(paths: Sequence[str], path: str) -> None:
+    """``path`` (markdown): per study (an export or a sweep directory), its tables
+    (``study_markdown``) and its figure, drawn beside ``path`` as ``study_<env>.png``; then the
+    transfer table of them all. What ``docs/studies.md`` is, remade by one command."""
+    reports = [_study_report(p) for p in paths]
+    folder = os.path.dirname(os.path.abspath(path))
+    lines = [
+        "# Hyper-parameter studies of CBDPI",
+        "",
+        "Made by `python -m cbdpi.study "
+        + " ".join([paths[0], f"--document {path}", *(["--transfer", *paths[1:]] if paths[1:] else [])])
+        + "`",
+        "from the studies' exports; what they mean: [results](results.md).",
+    ]
+    for report, source in zip(reports, paths, strict=True):
+        env = report["study"].removeprefix("cbdpi_")
+        figure = f"study_{env}.png"
+        study_figure(report, os.path.join(folder, figure))
+        lines += [
+            "",
+            f"## {env}",
+            "",
+            f"From `{source}`.",
+            "",
+            study_markdown(report),
+            "",
+            f"![{env}: trials, Pareto front, importances and sensitivity]({figure})",
+        ]
+    if len(reports) > 1:
+        table = transfer_table(reports, _reward_spreads(reports))
+        lines += [
+            "",
+            "## What transfers across envs",
+            "",
+            "Each env's best value (the setting's importance rank for the return there) and how far apart the best values are:",
+            "",
+            table.to_markdown(),
+        ]
+    with open(path, "w") as f:
+        f.write("\n".join(lines) + "\n")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from cbdpi.errors import ConfigError
 
@@ -619,13 +662,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     what.add_argument("--markdown", action="store_true", help="print the study's tables as markdown")
     what.add_argument(
+        "--document",
+        metavar="MD",
+        help="write MD: each study's tables and figure (drawn beside MD), and the transfer table",
+    )
+    parser.add_argument(
         "--transfer",
         nargs="+",
+        default=[],
         metavar="STUDY",
-        help="with more studies (exports or sweep directories): the table of what transfers across envs",
+        help="more studies (exports or sweep directories): alone, print the table of what transfers "
+        "across envs; with --document, the document's other studies",
     )
     args = parser.parse_args(argv)
     try:
+        if args.document:
+            write_document([args.sweep_dir, *args.transfer], args.document)
+            print(f"cbdpi: wrote {args.document}", file=sys.stderr)
+            return 0
         if args.transfer:
             reports = [_study_report(p) for p in [args.sweep_dir, *args.transfer]]
             print(transfer_table(reports, _reward_spreads(reports)).to_markdown())

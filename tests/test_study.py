@@ -334,3 +334,24 @@ def test_the_best_trial_on_fresh_seeds_is_reported_beside_the_seeds_it_was_picke
     assert "The best trial on 2 fresh seeds (3, 4: not the ones it was picked on): mean 60 [50, 70]." in (
         capsys.readouterr().out
     )
+
+
+def test_one_command_writes_every_studys_tables_and_figure_and_the_transfer_table(two_objective_sweep, tmp_path):
+    path, stored = two_objective_sweep
+    pendulum, car = tmp_path / "export_pendulum", tmp_path / "export_car"
+    assert study.main([str(path), "--export", str(pendulum)]) == 0
+    saved = json.loads((pendulum / "study.json").read_text())
+    car.mkdir()
+    (car / "study.json").write_text(json.dumps({**saved, "study": "cbdpi_MountainCarContinuous-v0"}))
+    doc = tmp_path / "docs" / "studies.md"
+    doc.parent.mkdir()
+    assert study.main([str(pendulum), "--document", str(doc), "--transfer", str(car)]) == 0
+    text = doc.read_text()
+    assert text.count("\n## ") == 3  # two studies and the transfer table
+    assert "## Pendulum-v1" in text and "## MountainCarContinuous-v0" in text and "## What transfers" in text
+    assert (doc.parent / "study_Pendulum-v1.png").is_file() and (
+        doc.parent / "study_MountainCarContinuous-v0.png"
+    ).is_file()
+    transfer = _rows(text.split("## What transfers")[1])
+    by_setting = {row[0]: row[1:] for row in transfer}
+    assert by_setting["critics"][-1] == "same" and by_setting["loss.alpha"][-1] == "same"  # the same best trial twice
