@@ -538,22 +538,36 @@ def _agreement(values: list) -> str:
     return "differ"
 
 
-def transfer_table(reports: Sequence[dict], scales: dict[str, float] | None = None):
+# a searched setting in the probe's units (cbdpi.probe): the form a rule for a new env takes
+PROBE_UNITS = (
+    ("loss.rho / reward spread", "loss.rho", "reward_spread", lambda value, fact: value / fact),
+    (
+        "warm-up / median random episode",
+        "collector.init_random_frames",
+        "episode_length_median",
+        lambda value, fact: value / fact,
+    ),
+    ("horizon 1/(1-gamma) / time limit", "loss.gamma", "time_limit", lambda value, fact: 1 / (1 - value) / fact),
+)
+
+
+def transfer_table(reports: Sequence[dict], facts: dict[str, dict] | None = None):
     """What transfers across envs (pandas): per searched setting, each study's best value and the
     setting's importance rank for the return there (1: explains the most), and how far apart the
-    best values are. ``scales``: per study, a reward scale (the probe's reward spread) that puts
-    ``loss.rho`` in the rule's units too (rho per reward spread)."""
+    best values are. ``facts``: per study, its env's probe (``cbdpi.rule.env_facts``), which adds
+    the settings in the probe's units (``PROBE_UNITS``: rho per reward spread, ...)."""
     import pandas as pd
 
     rows: dict[str, dict] = {}
     for report in reports:
-        best = dict(o.split("=", 1) for o in report["best"]["overrides"])
+        best = {k: _number(v) for k, v in (o.split("=", 1) for o in report["best"]["overrides"])}
         ranks = {k: i + 1 for i, k in enumerate(report.get("importances", {}).get("return", {}))}
         for name, value in best.items():
-            rows.setdefault(name, {})[report["study"]] = (_number(value), ranks.get(name))
-        if scales and report["study"] in scales and "loss.rho" in best:
-            rho = _number(best["loss.rho"]) / scales[report["study"]]
-            rows.setdefault("loss.rho / reward spread", {})[report["study"]] = (rho, ranks.get("loss.rho"))
+            rows.setdefault(name, {})[report["study"]] = (value, ranks.get(name))
+        probe = (facts or {}).get(report["study"], {})
+        for row, setting, fact, unit in PROBE_UNITS:
+            if setting in best and probe.get(fact):  # a fact of 0 or none (no time limit) gives no unit
+                rows.setdefault(row, {})[report["study"]] = (unit(best[setting], probe[fact]), ranks.get(setting))
     table = {}
     for name, per_study in rows.items():
         cells = {
@@ -572,18 +586,12 @@ def _number(value: str):
     return int(number) if number.is_integer() and "." not in value and "e" not in value else number
 
 
-def _reward_spreads(reports: Sequence[dict]) -> dict[str, float]:
-    """Per study named ``cbdpi_<env file>``, the probe's reward spread of that env (cbdpi.rule)."""
+def _env_facts(reports: Sequence[dict]) -> dict[str, dict]:
+    """Per study named ``cbdpi_<env file>``, the probe's facts of that env (cbdpi.rule)."""
     from cbdpi.agent import compose_config
     from cbdpi.rule import env_facts
 
-    spreads = {}
-    for report in reports:
-        env = report["study"].removeprefix("cbdpi_")
-        spread = env_facts(compose_config([f"env={env}"]).env)["reward_spread"]
-        if spread > 0:
-            spreads[report["study"]] = spread
-    return spreads
+    return {r["study"]: env_facts(compose_config([f"env={r['study'].removeprefix('cbdpi_')}"]).env) for r in reports}
 
 
 def _study_report(path: str) -> dict:
@@ -624,7 +632,7 @@ def write_document(paths: Sequence[str], path: str) -> None:
             f"![{env}: trials, Pareto front, importances and sensitivity]({figure})",
         ]
     if len(reports) > 1:
-        table = transfer_table(reports, _reward_spreads(reports))
+        table = transfer_table(reports, _env_facts(reports))
         lines += [
             "",
             "## What transfers across envs",
@@ -682,7 +690,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         if args.transfer:
             reports = [_study_report(p) for p in [args.sweep_dir, *args.transfer]]
-            print(transfer_table(reports, _reward_spreads(reports)).to_markdown())
+            print(transfer_table(reports, _env_facts(reports)).to_markdown())
             return 0
         if args.restore:
             count = restore_study(args.restore, args.sweep_dir)
