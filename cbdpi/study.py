@@ -374,7 +374,7 @@ def sensitivity_curves(sweep_dir: str) -> dict[str, list[tuple]]:
     among them, in the order of the values. A value some of whose seeds have not finished is left
     out."""
     curves = {}
-    folders = sorted(glob.glob(os.path.join(sweep_dir, SENSITIVITY_PREFIX + "*")))
+    folders = sorted(f for f in glob.glob(os.path.join(sweep_dir, SENSITIVITY_PREFIX + "*")) if os.path.isdir(f))
     if not folders:
         return curves
     study = load_study(sweep_dir)
@@ -450,10 +450,10 @@ def study_figure(report: dict, path: str):
     axes[1].set(xlabel="importance for the return", title="what the return depends on")
     axes[1].tick_params(axis="y", labelsize=8)
     for ax, (name, points) in zip(axes[2:], curves.items(), strict=True):
-        xs = [str(p[0]) for p in points]
+        xs = [_short(str(p[0])) for p in points]
         ax.errorbar(xs, [p[1] for p in points], yerr=[[p[1] - p[2] for p in points], [p[3] - p[1] for p in points]],
                     fmt="o-", color="C2", capsize=3)  # fmt: skip
-        ax.set(xlabel=name, ylabel="mean evaluation return (AUC)", title=f"{name}, the rest at the best trial")
+        ax.set(xlabel=name, ylabel="mean evaluation return (AUC)", title=f"{name} (the rest: best trial)")
     fig.suptitle(f"{report['study']}: {report['complete']} trials, each the mean of its seeds (bars: their range)")
     fig.savefig(path, dpi=90)
     return fig

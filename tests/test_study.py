@@ -218,6 +218,8 @@ def test_a_sensitivity_sweep_varies_one_setting_around_the_best_trial_and_draws_
                 continue  # the best's value is not rerun; critics=8 has a seed still running
             objective = 10.0 * critics + 4 * seed
             (run / "summary.json").write_text(json.dumps({"objective": objective, "interrupted": False}))
+    (path / "sensitivity_arguments.txt").write_text("the sweeps' arguments\n")  # a file, not a sweep
+    assert list(study.sensitivity_curves(str(path))) == ["critics"]
     curve = study.sensitivity_curves(str(path))["critics"]
     expected = [(c, 10.0 * c + 2, 10.0 * c, 10.0 * c + 4) for c in (1, 2, 4) if c != best.params["critics"]]
     if best.params["critics"] != 8:

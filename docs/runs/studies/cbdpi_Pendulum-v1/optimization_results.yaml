@@ -1,0 +1,102 @@
+name: optuna
+solutions:
+- params:
+    actor.num_candidates: 4096
+    collector.init_random_frames: 1000
+    critics: 4
+    loss.actor_lambda: 0.3031567886501941
+    loss.alpha: 0.5588511628737104
+    loss.gamma: 0.95
+    loss.greedy_q: min
+    loss.num_greedy_samples: 50
+    loss.num_vae_samples: 5
+    loss.rho: 16.901759275038952
+    optim.actor_lr: 0.0009041132725599092
+    optim.critic_lr: 0.0023220204202887102
+    optim.vae_lr: 0.00028710375455642416
+    replay_buffer.batch_size: 64
+    schedule.actor_gradient_steps: 10
+    schedule.critic_gradient_steps: 5
+  values:
+  - -614.8196602549727
+  - 0.111871488
+- params:
+    actor.num_candidates: 1024
+    collector.init_random_frames: 500
+    critics: 1
+    loss.actor_lambda: 0.06814109228743895
+    loss.alpha: 0.2787873409196745
+    loss.gamma: 0.98
+    loss.greedy_q: min
+    loss.num_greedy_samples: 50
+    loss.num_vae_samples: 50
+    loss.rho: 3.839680193908899
+    optim.actor_lr: 4.027465111434536e-05
+    optim.critic_lr: 0.00044662351693956504
+    optim.vae_lr: 0.00028078664429074575
+    replay_buffer.batch_size: 64
+    schedule.actor_gradient_steps: 2
+    schedule.critic_gradient_steps: 2
+  values:
+  - -1546.513330129306
+  - 0.06235904
+- params:
+    actor.num_candidates: 256
+    collector.init_random_frames: 1000
+    critics: 4
+    loss.actor_lambda: 0.24745814753742693
+    loss.alpha: 0.49661994016435085
+    loss.gamma: 0.95
+    loss.greedy_q: min
+    loss.num_greedy_samples: 100
+    loss.num_vae_samples: 5
+    loss.rho: 99.32092281626825
+    optim.actor_lr: 0.0028768555391824164
+    optim.critic_lr: 0.002417655382043203
+    optim.vae_lr: 0.0018079440047413374
+    replay_buffer.batch_size: 64
+    schedule.actor_gradient_steps: 10
+    schedule.critic_gradient_steps: 5
+  values:
+  - -470.5246343429373
+  - 0.134153728
+- params:
+    loss.rho: 10.541737166315322
+    loss.alpha: 0.3480116138337276
+    loss.actor_lambda: 0.1951149022510257
+    loss.gamma: 0.95
+    loss.greedy_q: min
+    optim.critic_lr: 0.0005174081213759985
+    optim.actor_lr: 0.0004234874487025025
+    optim.vae_lr: 0.002948582987902977
+    collector.init_random_frames: 1000
+    critics: 1
+    replay_buffer.batch_size: 64
+    schedule.critic_gradient_steps: 5
+    schedule.actor_gradient_steps: 2
+    loss.num_greedy_samples: 25
+    loss.num_vae_samples: 50
+    actor.num_candidates: 4096
+  values:
+  - -1172.0976105526524
+  - 0.064685568
+- params:
+    loss.rho: 15.307746568845506
+    loss.alpha: 0.10575619584295329
+    loss.actor_lambda: 0.19834740321091915
+    loss.gamma: 0.95
+    loss.greedy_q: min
+    optim.critic_lr: 0.001754743114157349
+    optim.actor_lr: 0.0005916609036297945
+    optim.vae_lr: 9.535528935692237e-05
+    collector.init_random_frames: 1000
+    critics: 4
+    replay_buffer.batch_size: 64
+    schedule.critic_gradient_steps: 5
+    schedule.actor_gradient_steps: 10
+    loss.num_greedy_samples: 25
+    loss.num_vae_samples: 5
+    actor.num_candidates: 4096
+  values:
+  - -893.9433961704859
+  - 0.098764288

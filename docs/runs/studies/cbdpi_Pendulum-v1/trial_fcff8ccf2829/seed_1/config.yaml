@@ -1,0 +1,87 @@
+algo: cbdpi
+label: cbdpi +search=cbdpi_Pendulum-v1 actor.num_candidates=256 collector.init_random_frames=500
+  critics=4 loss.actor_lambda=0.4330926843487957 loss.alpha=0.6115038680384806 loss.gamma=0.98
+  loss.greedy_q=min loss.num_greedy_samples=50 loss.num_vae_samples=5 loss.rho=2.716584288319585
+  optim.actor_lr=0.0012586710787282187 optim.critic_lr=0.0010640460712678804 optim.vae_lr=0.000656115915954016
+  replay_buffer.batch_size=128 schedule.actor_gradient_steps=10 schedule.critic_gradient_steps=2
+critics: 4
+seed: 1
+compile: true
+threads: 1
+device: auto
+precision: fp32
+resume: auto
+env:
+  name: Pendulum-v1
+  constructor: torchrl.envs.GymEnv
+  kwargs: {}
+  max_episode_steps: null
+  num_envs: 1
+  parallel: false
+  observation_keys: null
+  new_world_per_episode: auto
+collector:
+  total_frames: 5000
+  frames_per_batch: 1
+  init_random_frames: 500
+  num_collectors: 1
+replay_buffer:
+  capacity: 1000000
+  batch_size: 128
+  memmap: false
+  device: cpu
+schedule:
+  updates_per_batch: 1
+  training_iterations: 1
+  critic_gradient_steps: 2
+  actor_gradient_steps: 10
+  vae_gradient_steps: 10
+  actor_update: sequential
+optim:
+  critic_lr: 0.0010640460712678804
+  actor_lr: 0.0012586710787282187
+  vae_lr: 0.000656115915954016
+network:
+  critic_hidden:
+  - 256
+  actor_hidden:
+  - 256
+  vae_hidden:
+  - 256
+  vae_latent: 8
+  dueling: true
+loss:
+  alpha: 0.6115038680384806
+  gamma: 0.98
+  actor_lambda: 0.4330926843487957
+  rho: 2.716584288319585
+  num_greedy_samples: 50
+  num_vae_samples: 5
+  greedy_q: min
+  stabilize: true
+  clip_actor_targets: true
+actor:
+  kind: discriminator
+  num_candidates: 256
+  on_reject: proportional
+vae:
+  kl_reduction: mean
+  clip_actions: true
+  latent_clip: null
+logger:
+  backend: csv
+  exp_name: cbdpi_Pendulum-v1
+  log_interval: 1000
+  wandb:
+    mode: offline
+    project: cbdpi
+    group: /root/cbdpi-runs/search_cbdpi_Pendulum-v1
+eval:
+  interval: 500
+  episodes: 10
+checkpoint:
+  interval: 2000
+sac: null
+tqc: null
+td3: null
+crossq: null
