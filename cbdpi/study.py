@@ -180,11 +180,7 @@ def export_study(study, sweep_dir: str, out_dir: str) -> str:
 
     from cbdpi.export import export_results
 
-    report = {
-        **study_report(study, sweep_dir),
-        "sensitivity": sensitivity_curves(sweep_dir),
-        "fresh_seeds": fresh_seed_results(study, sweep_dir),
-    }
+    report = full_report(study, sweep_dir)
     distributions = {}
     for t in study.get_trials(deepcopy=False):
         if t.state == TrialState.COMPLETE:
@@ -260,16 +256,11 @@ SENSITIVITY_RUN_SETTINGS = (  # what a study's search file sets for its runs, ca
 )
 
 
-def _run_config(run_dir: str) -> dict:
+def _run_config(run_dir: str):
+    """A run's config.yaml (its settings read with ``OmegaConf.select``)."""
     from omegaconf import OmegaConf
 
-    return OmegaConf.to_container(OmegaConf.load(os.path.join(run_dir, "config.yaml")))
-
-
-def _setting(config: dict, name: str):
-    for key in name.split("."):
-        config = config[key]
-    return config
+    return OmegaConf.load(os.path.join(run_dir, "config.yaml"))
 
 
 def sensitivity_arguments(study, sweep_dir: str, setting: str) -> list[str]:
@@ -279,7 +270,6 @@ def sensitivity_arguments(study, sweep_dir: str, setting: str) -> list[str]:
     study's, the seeds the study's seeds, each run in ``<sweep dir>/sensitivity_<name>/<value>/
     seed_<n>``. A plain Hydra sweep (``resume=auto``: the same command continues it): a grid is
     no search, and Optuna's grid sampler cannot end an ask-and-tell study."""
-
     from cbdpi.errors import ConfigError
 
     name, _, values = setting.partition("=")
@@ -319,10 +309,10 @@ def _best_trial_runs(trial, sweep_dir: str) -> tuple[list[str], list[str]]:
     run = os.path.dirname(runs[0])
     config = _run_config(run)
     hydra = OmegaConf.load(os.path.join(run, ".hydra", "hydra.yaml")).hydra
-    seeds = sorted(record["seeds"], key=int) if record.get("seeds") else [str(config["seed"])]
+    seeds = sorted(record["seeds"], key=int) if record.get("seeds") else [str(config.seed)]
     base = [
         f"env={hydra.runtime.choices.env}",
-        *(f"{k}={_setting(config, k)}" for k in SENSITIVITY_RUN_SETTINGS),
+        *(f"{k}={OmegaConf.select(config, k)}" for k in SENSITIVITY_RUN_SETTINGS),
         "resume=auto",
     ]
     return base, seeds
@@ -355,29 +345,32 @@ def fresh_seed_arguments(study, sweep_dir: str, seeds: str) -> list[str]:
 def fresh_seed_results(study, sweep_dir: str) -> dict[str, float]:
     """The objective of each finished run of the best trial on fresh seeds (``--fresh-seeds``),
     by seed; runs of other settings (an earlier best trial's) are left out."""
+    from omegaconf import OmegaConf
+
     trial = best_trial(study)
     results = {}
     for run in sorted(glob.glob(os.path.join(sweep_dir, FRESH_SEEDS_DIR, "seed_*"))):
         if trial is None or not os.path.isfile(os.path.join(run, "config.yaml")):
             continue
         config = _run_config(run)
-        if all(str(_setting(config, k)) == str(v) for k, v in trial.params.items()):
+        if all(str(OmegaConf.select(config, k)) == str(v) for k, v in trial.params.items()):
             objective = _finished_objective(run)
             if objective is not None:
-                results[str(config["seed"])] = objective
+                results[str(config.seed)] = objective
     return results
 
 
-def sensitivity_curves(sweep_dir: str) -> dict[str, list[tuple]]:
+def sensitivity_curves(study, sweep_dir: str) -> dict[str, list[tuple]]:
     """Per setting with a ``sensitivity_<setting>`` sweep: ``(value, mean, lowest, highest)`` of
     the objective over each value's finished seeds, the best trial's own value (from the study)
     among them, in the order of the values. A value some of whose seeds have not finished is left
     out."""
+    from omegaconf import OmegaConf
+
     curves = {}
     folders = sorted(f for f in glob.glob(os.path.join(sweep_dir, SENSITIVITY_PREFIX + "*")) if os.path.isdir(f))
     if not folders:
         return curves
-    study = load_study(sweep_dir)
     best = best_trial(study)
     best_seeds = _seeds(best, trial_records(sweep_dir)) if best else None
     for folder in folders:
@@ -386,7 +379,7 @@ def sensitivity_curves(sweep_dir: str) -> dict[str, list[tuple]]:
         for run in sorted(glob.glob(os.path.join(folder, "*", "seed_*"))):
             if not os.path.isfile(os.path.join(run, "config.yaml")):
                 continue
-            value = _setting(_run_config(run), name)
+            value = OmegaConf.select(_run_config(run), name)
             by_value.setdefault(value, []).append(_finished_objective(run))
         if best_seeds and name in best.params:
             by_value[best.params[name]] = list(best_seeds.values())
@@ -461,11 +454,8 @@ def study_figure(report: dict, path: str):
 
 def _short(value: str) -> str:
     """A setting's value for a table: floats to 3 significant digits."""
-    try:
-        number = float(value)
-    except ValueError:
-        return value.strip("'")
-    return value if number.is_integer() and "." not in value and "e" not in value else f"{number:.3g}"
+    number = _number(value)
+    return f"{number:.3g}" if isinstance(number, float) else str(number)
 
 
 def _spread(item: dict) -> str:
@@ -579,6 +569,7 @@ def transfer_table(reports: Sequence[dict], facts: dict[str, dict] | None = None
 
 
 def _number(value: str):
+    """A setting's value as written in an override: an int, a float or a string (unquoted)."""
     try:
         number = float(value)
     except ValueError:
@@ -594,13 +585,29 @@ def _env_facts(reports: Sequence[dict]) -> dict[str, dict]:
     return {r["study"]: env_facts(compose_config([f"env={r['study'].removeprefix('cbdpi_')}"]).env) for r in reports}
 
 
-def _study_report(path: str) -> dict:
-    """A study's report: an export's study.json, or a sweep directory's study."""
+def full_report(study, sweep_dir: str) -> dict:
+    """``study_report`` with the sensitivity curves and the best trial's fresh seeds: what an
+    export saves and what the figure and the tables draw."""
+    return {
+        **study_report(study, sweep_dir),
+        "sensitivity": sensitivity_curves(study, sweep_dir),
+        "fresh_seeds": fresh_seed_results(study, sweep_dir),
+    }
+
+
+def _exported_report(path: str) -> dict | None:
+    """The report an export (``--export``: study.json without the study's database) saved, or None."""
     exported = os.path.join(path, EXPORT_FILE)
     if os.path.isfile(exported) and not os.path.isfile(os.path.join(path, STORAGE_FILE)):
         with open(exported) as f:
             return json.load(f)
-    return study_report(load_study(path), path)
+    return None
+
+
+def _study_report(path: str) -> dict:
+    """A study's full report: an export's, or a sweep directory's study's."""
+    saved = _exported_report(path)
+    return saved if saved is not None else full_report(load_study(path), path)
 
 
 def write_document(paths: Sequence[str], path: str) -> None:
@@ -696,10 +703,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             count = restore_study(args.restore, args.sweep_dir)
             print(f"cbdpi: {count} complete trials restored into {args.sweep_dir}", file=sys.stderr)
             return 0
-        exported = os.path.join(args.sweep_dir, EXPORT_FILE)
-        if os.path.isfile(exported) and not os.path.isfile(os.path.join(args.sweep_dir, STORAGE_FILE)):
-            with open(exported) as f:  # an export (--export): what it saved
-                saved = json.load(f)
+        if (saved := _exported_report(args.sweep_dir)) is not None:
             if args.figure:
                 study_figure(saved, args.figure)
             elif args.markdown:
@@ -722,11 +726,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(" ".join(arguments))
             return 0
         if args.figure or args.markdown:
-            full = {
-                **study_report(study, args.sweep_dir),
-                "sensitivity": sensitivity_curves(args.sweep_dir),
-                "fresh_seeds": fresh_seed_results(study, args.sweep_dir),
-            }
+            full = full_report(study, args.sweep_dir)
             if args.figure:
                 study_figure(full, args.figure)
             else:

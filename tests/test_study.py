@@ -219,14 +219,14 @@ def test_a_sensitivity_sweep_varies_one_setting_around_the_best_trial_and_draws_
             objective = 10.0 * critics + 4 * seed
             (run / "summary.json").write_text(json.dumps({"objective": objective, "interrupted": False}))
     (path / "sensitivity_arguments.txt").write_text("the sweeps' arguments\n")  # a file, not a sweep
-    assert list(study.sensitivity_curves(str(path))) == ["critics"]
-    curve = study.sensitivity_curves(str(path))["critics"]
+    assert list(study.sensitivity_curves(stored, str(path))) == ["critics"]
+    curve = study.sensitivity_curves(stored, str(path))["critics"]
     expected = [(c, 10.0 * c + 2, 10.0 * c, 10.0 * c + 4) for c in (1, 2, 4) if c != best.params["critics"]]
     if best.params["critics"] != 8:
         expected.append((best.params["critics"], 100 * alpha, 100 * alpha - 1, 100 * alpha + 1))
     assert [p[0] for p in curve] == [p[0] for p in sorted(expected)]
     assert [v for p in curve for v in p[1:]] == pytest.approx([v for p in sorted(expected) for v in p[1:]])
-    report = {**study.study_report(stored, str(path)), "sensitivity": study.sensitivity_curves(str(path))}
+    report = {**study.study_report(stored, str(path)), "sensitivity": study.sensitivity_curves(stored, str(path))}
     fig = study.study_figure(report, str(tmp_path / "study.png"))
     pareto, importances, curve_axes = fig.axes
     (front,) = pareto.get_lines()[-1:]
