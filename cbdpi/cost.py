@@ -15,7 +15,6 @@ the paper's layer widths.
 
 from __future__ import annotations
 
-import json
 import sys
 from collections.abc import Sequence
 
@@ -73,17 +72,15 @@ def env_step_flops(cfg: DictConfig) -> dict:
 
 def main(argv: Sequence[str] | None = None) -> int:
     from cbdpi.agent import compose_config
-    from cbdpi.errors import ConfigError
+    from cbdpi.errors import print_json_line
 
     overrides = list(sys.argv[1:] if argv is None else argv)
-    try:
-        cfg = compose_config(overrides)
-    except ConfigError as err:
-        print(f"cbdpi: error: {err}", file=sys.stderr)
-        return 2
-    counts = env_step_flops(cfg)
-    print(json.dumps({**counts, "env_step_gflops": counts["env_step_flops"] / 1e9, "overrides": overrides}))
-    return 0
+
+    def report() -> dict:
+        counts = env_step_flops(compose_config(overrides))
+        return {**counts, "env_step_gflops": counts["env_step_flops"] / 1e9, "overrides": overrides}
+
+    return print_json_line(report)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,9 @@
 """The errors that stop a run, each with one line saying why (train.py prints it, exit status 2)."""
 
+import json
+import sys
+from collections.abc import Callable
+
 
 class ConfigError(ValueError):
     """A setting is invalid. The message starts with the setting's dotted name."""
@@ -50,3 +54,15 @@ def require_layer_widths(setting: str, widths) -> None:
         "must be a non-empty list of positive layer widths",
         sizes,
     )
+
+
+def print_json_line(report: Callable[[], dict]) -> int:
+    """A ``python -m cbdpi.<tool>`` command's result: ``report()`` as one JSON line on stdout
+    (exit status 0), or the ``ConfigError`` that stopped it as one line on stderr (status 2)."""
+    try:
+        result = report()
+    except ConfigError as err:
+        print(f"cbdpi: error: {err}", file=sys.stderr)
+        return 2
+    print(json.dumps(result), flush=True)
+    return 0

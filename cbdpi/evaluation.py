@@ -16,7 +16,6 @@ ended, their length, and every episode).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from typing import NamedTuple
@@ -171,7 +170,7 @@ def evaluate_run(run_dir: str, episodes: int | None = None, threads: int | None 
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from cbdpi.errors import ConfigError
+    from cbdpi.errors import print_json_line
 
     parser = argparse.ArgumentParser(
         prog="python -m cbdpi.evaluation",
@@ -182,11 +181,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     args = parser.parse_args(argv)
     for run_dir in args.run_dirs:
-        try:
-            print(json.dumps(evaluate_run(run_dir, args.episodes, args.threads)), flush=True)
-        except ConfigError as err:
-            print(f"cbdpi: error: {err}", file=sys.stderr)
-            return 2
+        if status := print_json_line(lambda run_dir=run_dir: evaluate_run(run_dir, args.episodes, args.threads)):
+            return status
     return 0
 
 

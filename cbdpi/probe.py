@@ -12,7 +12,6 @@ CBDPI's first updates see.
 
 from __future__ import annotations
 
-import json
 import sys
 from collections.abc import Sequence
 
@@ -76,7 +75,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     import argparse
 
     from cbdpi.agent import compose_config
-    from cbdpi.errors import ConfigError
+    from cbdpi.errors import print_json_line
 
     parser = argparse.ArgumentParser(prog="python -m cbdpi.probe", description=__doc__.splitlines()[0])
     parser.add_argument("overrides", nargs="*", help="train.py settings (env=..., env.name=...)")
@@ -85,13 +84,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.steps < 1:
         print(f"cbdpi: error: --steps={args.steps}: must be >= 1", file=sys.stderr)
         return 2
-    try:
-        report = probe_env(compose_config(args.overrides), args.steps)
-    except ConfigError as err:
-        print(f"cbdpi: error: {err}", file=sys.stderr)
-        return 2
-    print(json.dumps(report))
-    return 0
+    return print_json_line(lambda: probe_env(compose_config(args.overrides), args.steps))
 
 
 if __name__ == "__main__":

@@ -127,19 +127,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     import argparse
 
     from cbdpi.agent import compose_config
-    from cbdpi.errors import ConfigError
+    from cbdpi.errors import print_json_line
 
     parser = argparse.ArgumentParser(prog="python -m cbdpi.rule", description=__doc__.splitlines()[0])
     parser.add_argument("overrides", nargs="*", help="train.py settings (env=..., env.name=...)")
     args = parser.parse_args(argv)
-    try:
+
+    def report() -> dict:
         cfg = compose_config(args.overrides)
-        report = {"env": cfg.env.name, "facts": env_facts(cfg.env), "settings": derived_settings(cfg)}
-    except ConfigError as err:
-        print(f"cbdpi: error: {err}", file=sys.stderr)
-        return 2
-    print(json.dumps(report))
-    return 0
+        return {"env": cfg.env.name, "facts": env_facts(cfg.env), "settings": derived_settings(cfg)}
+
+    return print_json_line(report)
 
 
 if __name__ == "__main__":
