@@ -72,12 +72,15 @@ def env_step_flops(cfg: DictConfig) -> dict:
 
 def main(argv: Sequence[str] | None = None) -> int:
     from cbdpi.agent import compose_config
+    from cbdpi.config import validate_config
     from cbdpi.errors import print_json_line
 
     overrides = list(sys.argv[1:] if argv is None else argv)
 
     def report() -> dict:
-        counts = env_step_flops(compose_config(overrides))
+        cfg = compose_config(overrides)
+        validate_config(cfg)  # ranges too: critics=0 would fail inside the count
+        counts = env_step_flops(cfg)
         return {**counts, "env_step_gflops": counts["env_step_flops"] / 1e9, "overrides": overrides}
 
     return print_json_line(report)

@@ -84,3 +84,10 @@ def test_a_peers_acting_step_is_its_actor_and_its_update_grows_with_the_batch(al
     )
     assert doubled["update_flops"] == 2 * counts["update_flops"] > 0  # every product of an update is per sample
     assert counts["env_step_flops"] == counts["update_flops"] + counts["act_flops"]  # one update per frame
+
+
+def test_the_command_refuses_an_out_of_range_setting_with_one_line(capsys):
+    from cbdpi import cost
+
+    assert cost.main(["critics=0"]) == 2
+    assert capsys.readouterr().err == "cbdpi: error: critics=0: needs at least 1 critic\n"
