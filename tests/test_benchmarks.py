@@ -2,22 +2,36 @@
 process; no timing or memory figure of the code they measure is checked)."""
 
 import argparse
+import json
+import subprocess
+import sys
 
-import numpy as np
-
-from conftest import load_benchmark
+from conftest import ROOT, load_benchmark
 
 
 def test_the_memory_benchmarks_rss_readings_follow_memory_the_process_writes():
-    memory = load_benchmark("memory")
-    before = memory.rss_mb()
-    block = np.ones(100 * 2**20 // 8)  # 100 MB, every page written: resident
-    during = memory.rss_mb()
+    # In a fresh interpreter with the collector off: in the test process, memory that other tests
+    # left for the garbage collector can be returned between two readings (a run read 81 MB for 100).
+    script = """
+import gc, json, sys
+import numpy as np
+sys.path.insert(0, sys.argv[1])
+import memory
+gc.collect(); gc.disable()
+before = memory.rss_mb()
+block = np.ones(100 * 2**20 // 8)  # 100 MB, every page written: resident
+during = memory.rss_mb()
+reserved = np.empty(100 * 2**20 // 8)  # 100 MB never written: in the address space, not resident
+after_reserve = memory.rss_mb()
+del block, reserved
+print(json.dumps([before, during, after_reserve, memory.peak_rss_mb()]))
+"""
+    out = subprocess.run([sys.executable, "-c", script, str(ROOT / "benchmarks")], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    before, during, after_reserve, peak = json.loads(out.stdout.strip().splitlines()[-1])
     assert 90 <= during - before <= 130, (before, during)  # MB, give or take the allocator's own pages
-    reserved = np.empty(100 * 2**20 // 8)  # 100 MB never written: in the address space, not resident
-    assert memory.rss_mb() - during < 10
-    del block, reserved
-    assert memory.peak_rss_mb() >= during  # the peak covers it, however much of it malloc keeps
+    assert after_reserve - during < 10
+    assert peak >= during  # the peak covers it, however much of it malloc keeps
 
 
 def test_the_memory_benchmarks_parts_report_every_figure_for_the_sizes_asked():
