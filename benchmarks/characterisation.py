@@ -1,0 +1,124 @@
+"""The characterisation's runs, in order, continued from wherever they stand: one command to start
+or continue them after a stop or on a new machine (docs/experiments.md).
+
+Per tuning env: its study (20 trials x 3 seeds, ``conf/search/cbdpi_<env>.yaml``), then its
+follow-ups: the best trial on five fresh seeds and the sensitivity sweeps of the two settings that
+explain most of the return. The runs are a pinned checkout's (``--checkout``, its ``.venv``); the
+follow-ups' arguments come from this checkout's ``python -m cbdpi.study``, which reads the finished
+study, and are written once to ``<sweep dir>/sensitivity_arguments.txt`` so that a continued run
+repeats the same sweeps. Every step is continued by the study's storage or ``resume=auto``: a
+complete step returns at once, a stopped one loses only its runs' progress since their last
+checkpoint.
+
+    python benchmarks/characterisation.py --checkout ~/cbdpi-study --runs ~/cbdpi-runs
+    python benchmarks/characterisation.py --checkout ~/cbdpi-study --runs ~/cbdpi-runs --dry-run
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# env -> overrides every run of its study takes on top of conf/search/cbdpi_<env>.yaml.
+# LunarLanderContinuous-v3 at 7500 frames a seed: its study then costs about 8 core-hours, the
+# budget a study is sized to (10000 frames would take about 11).
+TUNING_ENVS: dict[str, tuple[str, ...]] = {
+    "Pendulum-v1": (),
+    "InvertedPendulum-v5": (),
+    "LunarLanderContinuous-v3": ("collector.total_frames=7500",),
+}
+FRESH_SEEDS = "3,4,5,6,7"
+SENSITIVITY_TOP = 2
+PARALLEL = ("hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
+ARGUMENTS_FILE = "sensitivity_arguments.txt"
+
+
+def sweep_dir(runs: Path, env: str) -> Path:
+    return runs / f"search_cbdpi_{env}"
+
+
+def train_command(checkout: Path, arguments: list[str]) -> list[str]:
+    """The pinned checkout's ``train.py -m``, two runs at a time, at a lower priority than
+    interactive work on the same machine."""
+    return ["nice", "-n", "5", str(checkout / ".venv" / "bin" / "python"), "train.py", "-m", *arguments, *PARALLEL]
+
+
+def study_command(checkout: Path, runs: Path, env: str) -> list[str]:
+    arguments = [f"+search=cbdpi_{env}", *TUNING_ENVS[env], f"hydra.sweep.dir={sweep_dir(runs, env)}"]
+    return train_command(checkout, arguments)
+
+
+def followup_arguments(runs: Path, env: str) -> list[list[str]] | None:
+    """The follow-ups' arguments, one list per sweep, once written; None before. Split at
+    whitespace only: the quotes ``cbdpi.study`` puts around a value are Hydra's, kept for it."""
+    path = sweep_dir(runs, env) / ARGUMENTS_FILE
+    if not path.is_file() or not path.read_text().strip():
+        return None
+    return [line.split() for line in path.read_text().splitlines() if line.strip()]
+
+
+def write_followup_arguments(runs: Path, env: str) -> list[list[str]]:
+    """Ask this checkout's ``cbdpi.study`` for the follow-ups of the finished study, once."""
+    sweep = sweep_dir(runs, env)
+    study = [sys.executable, "-m", "cbdpi.study", str(sweep)]
+    lines = []
+    for extra in (["--fresh-seeds", FRESH_SEEDS], ["--sensitivity-top", str(SENSITIVITY_TOP)]):
+        out = subprocess.run([*study, *extra], cwd=ROOT, capture_output=True, text=True, check=True)
+        lines += [line for line in out.stdout.splitlines() if line.strip()]
+    path = sweep / ARGUMENTS_FILE
+    path.with_suffix(".tmp").write_text("\n".join(lines) + "\n")
+    path.with_suffix(".tmp").replace(path)
+    return followup_arguments(runs, env)
+
+
+def announce(what: str) -> None:
+    print(f"characterisation: {what} at {time.strftime('%H:%M', time.gmtime())} UTC", flush=True)
+
+
+def run_step(command: list[str], checkout: Path, dry_run: bool) -> bool:
+    print("  " + shlex.join(command), flush=True)
+    if dry_run:
+        return True
+    return subprocess.run(command, cwd=checkout, stdin=subprocess.DEVNULL).returncode == 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkout", type=Path, required=True, help="the pinned checkout whose train.py runs")
+    parser.add_argument("--runs", type=Path, required=True, help="the folder of the sweep directories")
+    parser.add_argument("--env", choices=list(TUNING_ENVS), action="append", help="only these envs (default: all)")
+    parser.add_argument("--dry-run", action="store_true", help="print the commands, run none")
+    args = parser.parse_args(argv)
+    checkout, runs = args.checkout.expanduser().resolve(), args.runs.expanduser().resolve()
+    if not (checkout / "train.py").is_file():
+        parser.error(f"--checkout {args.checkout}: no train.py there")
+    if not args.dry_run and not (checkout / ".venv" / "bin" / "python").is_file():
+        parser.error(f"--checkout {args.checkout}: no .venv/bin/python there (docs/experiments.md installs it)")
+    for env in args.env or list(TUNING_ENVS):
+        announce(f"study {env}")
+        if not run_step(study_command(checkout, runs, env), checkout, args.dry_run):
+            print(f"characterisation: the {env} study stopped before its last trial; run this again", file=sys.stderr)
+            return 1
+        followups = followup_arguments(runs, env)
+        if followups is None and args.dry_run:
+            print(
+                f"  (the follow-ups of {env}: written to {sweep_dir(runs, env) / ARGUMENTS_FILE} once its study is complete)"
+            )
+            continue
+        for arguments in followups or write_followup_arguments(runs, env):
+            where = next((a for a in arguments if a.startswith("hydra.sweep.dir=")), "")
+            announce(f"follow-up {env}: {Path(where.partition('=')[2]).name}")
+            if not run_step(train_command(checkout, arguments), checkout, args.dry_run):
+                print("characterisation: a run of that sweep failed (its summary.json says why)", file=sys.stderr)
+    announce("done")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

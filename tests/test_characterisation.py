@@ -1,0 +1,54 @@
+"""The characterisation's one command (benchmarks/characterisation.py) plans the steps in order,
+from wherever the runs stand, without running any (--dry-run)."""
+
+import shlex
+
+import pytest
+
+from conftest import ROOT, load_benchmark
+
+
+def planned(tmp_path, capsys, *extra):
+    assert (
+        load_benchmark("characterisation").main(["--checkout", str(ROOT), "--runs", str(tmp_path), "--dry-run", *extra])
+        == 0
+    )
+    # each command as printed (shell-quoted, to be pasted), read back into its arguments
+    return [shlex.split(line) for line in capsys.readouterr().out.splitlines() if "train.py" in line]
+
+
+def test_every_tuning_env_is_studied_in_order_with_its_own_budget(tmp_path, capsys):
+    commands = planned(tmp_path, capsys)
+    envs = [next(a for a in c if a.startswith("+search=")).removeprefix("+search=cbdpi_") for c in commands]
+    assert envs == [
+        "Pendulum-v1",
+        "InvertedPendulum-v5",
+        "LunarLanderContinuous-v3",
+    ]  # no follow-up before a study ends
+    assert all(f"hydra.sweep.dir={tmp_path}/search_cbdpi_{env}" in c for env, c in zip(envs, commands))
+    assert all(c[-2:] == ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"] for c in commands)
+    assert "collector.total_frames=7500" in commands[2]
+    assert not any(a.startswith("collector.total_frames") for a in commands[0] + commands[1])
+    for env in envs:
+        assert (ROOT / "conf" / "search" / f"cbdpi_{env}.yaml").is_file()  # a study the pinned checkout can run
+
+
+def test_written_follow_ups_run_after_their_study_as_written(tmp_path, capsys):
+    sweep = tmp_path / "search_cbdpi_InvertedPendulum-v5"
+    sweep.mkdir()
+    lines = [
+        f"env=InvertedPendulum-v5 loss.greedy_q='min' seed=3,4 hydra.sweep.dir={sweep}/best_fresh_seeds hydra.sweep.subdir=seed_${{seed}}",
+        f"env=InvertedPendulum-v5 loss.rho=1,3 hydra.sweep.dir={sweep}/sensitivity_loss.rho",
+    ]
+    (sweep / "sensitivity_arguments.txt").write_text("\n".join(lines) + "\n")
+    commands = planned(tmp_path, capsys, "--env", "InvertedPendulum-v5")
+    assert len(commands) == 3 and "+search=cbdpi_InvertedPendulum-v5" in commands[0]
+    # Hydra's quotes and interpolations reach train.py untouched, each line one sweep
+    assert commands[1][commands[1].index("-m") + 1 :][:5] == lines[0].split()
+    assert commands[2][commands[2].index("-m") + 1 :][:3] == lines[1].split()
+
+
+def test_a_checkout_without_train_py_is_refused_with_the_setting_named(tmp_path, capsys):
+    with pytest.raises(SystemExit) as stop:
+        load_benchmark("characterisation").main(["--checkout", str(tmp_path), "--runs", str(tmp_path)])
+    assert stop.value.code == 2 and "--checkout" in capsys.readouterr().err
