@@ -1,0 +1,6 @@
+- env=InvertedPendulum-v5
+- algo=tqc
+- collector.total_frames=5000
+- eval.interval=1000
+- eval.episodes=5
+- threads=1
