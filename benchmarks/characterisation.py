@@ -10,8 +10,15 @@ repeats the same sweeps. Every step is continued by the study's storage or ``res
 complete step returns at once, a stopped one loses only its runs' progress since their last
 checkpoint.
 
+The held-out check (``conf/experiment/heldout.yaml``) runs from a checkout of its own, one that has
+that file: ``--heldout-peers`` (TQC and the zoo's SAC, which need no rule) and ``--heldout-cbdpi``
+(CBDPI with the rule: a checkout of the commit the rule was fixed at), after the studies, into
+``<runs>/heldout``.
+
     python benchmarks/characterisation.py --checkout ~/cbdpi-study --runs ~/cbdpi-runs
     python benchmarks/characterisation.py --checkout ~/cbdpi-study --runs ~/cbdpi-runs --dry-run
+    python benchmarks/characterisation.py --checkout ~/cbdpi-study --runs ~/cbdpi-runs --env LunarLanderContinuous-v3 \
+        --heldout-peers ~/cbdpi-heldout
 """
 
 from __future__ import annotations
@@ -36,6 +43,7 @@ TUNING_ENVS: dict[str, tuple[str, ...]] = {
 FRESH_SEEDS = "3,4,5,6,7"
 SENSITIVITY_TOP = 2
 PARALLEL = ("hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
+HELDOUT_ALGOS = {"heldout_peers": "tqc,sac_zoo", "heldout_cbdpi": "cbdpi"}
 ARGUMENTS_FILE = "sensitivity_arguments.txt"
 
 
@@ -52,6 +60,21 @@ def train_command(checkout: Path, arguments: list[str]) -> list[str]:
 def study_command(checkout: Path, runs: Path, env: str) -> list[str]:
     arguments = [f"+search=cbdpi_{env}", *TUNING_ENVS[env], f"hydra.sweep.dir={sweep_dir(runs, env)}"]
     return train_command(checkout, arguments)
+
+
+def heldout_command(checkout: Path, runs: Path, algos: str) -> list[str]:
+    arguments = ["+experiment=heldout", f"hydra.sweeper.params.algo={algos}", f"hydra.sweep.dir={runs / 'heldout'}"]
+    return train_command(checkout, arguments)
+
+
+def checked_checkout(parser, option: str, path: Path, dry_run: bool, needs: str = "train.py") -> Path:
+    """``path`` resolved, or the parser's one-line error naming ``option``."""
+    resolved = path.expanduser().resolve()
+    if not (resolved / needs).is_file():
+        parser.error(f"{option} {path}: no {needs} there")
+    if not dry_run and not (resolved / ".venv" / "bin" / "python").is_file():
+        parser.error(f"{option} {path}: no .venv/bin/python there (docs/experiments.md installs it)")
+    return resolved
 
 
 def followup_arguments(runs: Path, env: str) -> list[list[str]] | None:
@@ -93,13 +116,21 @@ def main(argv=None) -> int:
     parser.add_argument("--checkout", type=Path, required=True, help="the pinned checkout whose train.py runs")
     parser.add_argument("--runs", type=Path, required=True, help="the folder of the sweep directories")
     parser.add_argument("--env", choices=list(TUNING_ENVS), action="append", help="only these envs (default: all)")
+    parser.add_argument("--heldout-peers", type=Path, metavar="CHECKOUT", help="then the held-out peers' runs from it")
+    parser.add_argument(
+        "--heldout-cbdpi", type=Path, metavar="CHECKOUT", help="then held-out CBDPI's from it (the rule's commit)"
+    )
     parser.add_argument("--dry-run", action="store_true", help="print the commands, run none")
     args = parser.parse_args(argv)
-    checkout, runs = args.checkout.expanduser().resolve(), args.runs.expanduser().resolve()
-    if not (checkout / "train.py").is_file():
-        parser.error(f"--checkout {args.checkout}: no train.py there")
-    if not args.dry_run and not (checkout / ".venv" / "bin" / "python").is_file():
-        parser.error(f"--checkout {args.checkout}: no .venv/bin/python there (docs/experiments.md installs it)")
+    checkout = checked_checkout(parser, "--checkout", args.checkout, args.dry_run)
+    heldout = {
+        stage: checked_checkout(
+            parser, f"--{stage.replace('_', '-')}", path, args.dry_run, "conf/experiment/heldout.yaml"
+        )
+        for stage in HELDOUT_ALGOS
+        if (path := getattr(args, stage)) is not None
+    }
+    runs = args.runs.expanduser().resolve()
     for env in args.env or list(TUNING_ENVS):
         announce(f"study {env}")
         if not run_step(study_command(checkout, runs, env), checkout, args.dry_run):
@@ -116,6 +147,10 @@ def main(argv=None) -> int:
             announce(f"follow-up {env}: {Path(where.partition('=')[2]).name}")
             if not run_step(train_command(checkout, arguments), checkout, args.dry_run):
                 print("characterisation: a run of that sweep failed (its summary.json says why)", file=sys.stderr)
+    for stage, stage_checkout in heldout.items():
+        announce(stage.replace("_", " "))
+        if not run_step(heldout_command(stage_checkout, runs, HELDOUT_ALGOS[stage]), stage_checkout, args.dry_run):
+            print("characterisation: a held-out run failed (its summary.json says why)", file=sys.stderr)
     announce("done")
     return 0
 

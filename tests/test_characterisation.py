@@ -52,3 +52,23 @@ def test_a_checkout_without_train_py_is_refused_with_the_setting_named(tmp_path,
     with pytest.raises(SystemExit) as stop:
         load_benchmark("characterisation").main(["--checkout", str(tmp_path), "--runs", str(tmp_path)])
     assert stop.value.code == 2 and "--checkout" in capsys.readouterr().err
+
+
+def test_the_held_out_runs_come_after_the_studies_from_their_own_checkouts(tmp_path, capsys):
+    commands = planned(
+        tmp_path, capsys, "--env", "Pendulum-v1", "--heldout-peers", str(ROOT), "--heldout-cbdpi", str(ROOT)
+    )
+    assert "+search=cbdpi_Pendulum-v1" in commands[0]
+    peers, cbdpi = commands[-2:]
+    assert "+experiment=heldout" in peers and "hydra.sweeper.params.algo=tqc,sac_zoo" in peers
+    assert "hydra.sweeper.params.algo=cbdpi" in cbdpi and f"hydra.sweep.dir={tmp_path}/heldout" in cbdpi
+    assert (ROOT / "conf" / "experiment" / "heldout.yaml").is_file()
+
+
+def test_a_held_out_checkout_without_the_held_out_experiment_is_refused(tmp_path, capsys):
+    (tmp_path / "train.py").write_text("")
+    with pytest.raises(SystemExit) as stop:
+        load_benchmark("characterisation").main(
+            ["--checkout", str(ROOT), "--runs", str(tmp_path), "--heldout-peers", str(tmp_path), "--dry-run"]
+        )
+    assert stop.value.code == 2 and "--heldout-peers" in capsys.readouterr().err
