@@ -10,6 +10,9 @@ What each env does (Gymnasium's code):
 - LunarLanderContinuous-v3: a crash or flying off the screen sets the reward to -100 and
   terminates; coming to rest on the ground sets it to +100 and terminates.
 - InvertedPendulum-v5: terminated means the pole fell.
+- Hopper-v5: terminated means unhealthy (its default terminate_when_unhealthy): the torso below
+  the healthy height or tilted past the healthy angle, or a state past its healthy range: it fell.
+- Swimmer-v5: never terminates.
 - MountainCarContinuous-v0: terminated means the car reached the goal.
 - Pendulum-v1: never terminates.
 
@@ -47,6 +50,8 @@ ENDINGS: dict[str, EnvEndings] = {
     "BipedalWalkerHardcore-v3": _WALKER,
     "LunarLanderContinuous-v3": EnvEndings(_by_penalty("crash", TERMINATED, "landed"), frozenset({"crash"})),
     "InvertedPendulum-v5": EnvEndings(lambda reward: FALL, frozenset({FALL})),
+    "Hopper-v5": EnvEndings(lambda reward: FALL, frozenset({FALL})),
+    "Swimmer-v5": EnvEndings(lambda reward: TERMINATED),  # never called: it never terminates
     "MountainCarContinuous-v0": EnvEndings(lambda reward: "goal"),
     "Pendulum-v1": EnvEndings(lambda reward: TERMINATED),  # never called: it never terminates
 }

@@ -102,7 +102,9 @@ def test_each_env_names_its_endings_and_an_unknown_env_has_no_falls():
     assert endings.ending("InvertedPendulum-v5", True, 1.0) == "fall"
     assert endings.ending("MountainCarContinuous-v0", True, 95.0) == "goal"
     assert not endings.has_falls("MountainCarContinuous-v0") and not endings.has_falls("Pendulum-v1")
-    assert endings.ending("Hopper-v5", True, -100.0) == "terminated" and not endings.has_falls("Hopper-v5")
+    assert endings.ending("Hopper-v5", True, 0.4) == "fall" and endings.has_falls("Hopper-v5")
+    assert not endings.has_falls("Swimmer-v5")
+    assert endings.ending("Walker2d-v5", True, -100.0) == "terminated" and not endings.has_falls("Walker2d-v5")
     assert endings.ending(WALKER, False, -100.0) == "time limit"
 
 

@@ -25,3 +25,13 @@ envs:
     steps: [2000, 5000, 10000, 20000]
     verdict: [5000, 20000]
     threshold: -200.0
+  # The held-out check (conf/experiment/heldout.yaml): 5 seeds to 50k, 10 evaluation episodes
+  # every 5k. Hopper-v5 terminates when it falls, from its first episodes on; falls count after
+  # the warm-up's random play. Swimmer-v5 never terminates.
+  Hopper-v5:
+    steps: [10000, 25000, 50000]
+    verdict: [25000, 50000]
+    falls_after: 5000
+  Swimmer-v5:
+    steps: [10000, 25000, 50000]
+    verdict: [25000, 50000]
