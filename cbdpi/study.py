@@ -524,7 +524,7 @@ def _agreement(values: list) -> str:
     if len(set(map(str, values))) == 1:
         return "same"
     if all(isinstance(v, int | float) and not isinstance(v, bool) and v > 0 for v in values):
-        return f"{max(values) / min(values):.1f} x"
+        return f"{max(values) / min(values):.3g} x"  # 3 digits: gamma's 0.95 and 0.99 are 1.04 x, not 1.0
     return "differ"
 
 
@@ -565,7 +565,7 @@ def transfer_table(reports: Sequence[dict], facts: dict[str, dict] | None = None
         }
         cells["best values"] = _agreement([v for v, _ in per_study.values()]) if len(per_study) > 1 else "one study"
         table[name] = cells
-    return pd.DataFrame(table).T
+    return pd.DataFrame(table).T.fillna("–")  # a setting one study has no value of (not searched, no unit)
 
 
 def _number(value: str):

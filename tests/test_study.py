@@ -287,30 +287,37 @@ def test_a_study_without_seeds_or_with_one_twice_is_one_line_before_anything_sta
 
 
 def test_the_transfer_table_sets_each_envs_best_value_and_rank_beside_how_far_apart_they_are():
-    def report(name, rho, critics, greedy, ranks):
+    def report(name, rho, critics, greedy, ranks, gamma=0.95):
         return {
             "study": name,
             "best": {
-                "overrides": [f"loss.rho={rho}", f"critics={critics}", f"loss.greedy_q='{greedy}'", "loss.gamma=0.95"]
+                "overrides": [
+                    f"loss.rho={rho}",
+                    f"critics={critics}",
+                    f"loss.greedy_q='{greedy}'",
+                    f"loss.gamma={gamma}",
+                ]
             },
             "importances": {"return": dict.fromkeys(ranks, 0.1)},
         }
 
     pendulum = report("cbdpi_Pendulum-v1", 40.0, 4, "min", ["critics", "loss.rho", "loss.greedy_q"])
-    lander = report("cbdpi_LunarLanderContinuous-v3", 10.0, 4, "q_a", ["loss.greedy_q", "critics", "loss.rho"])
+    lander = report("cbdpi_LunarLanderContinuous-v3", 10.0, 4, "q_a", ["loss.greedy_q", "critics", "loss.rho"], 0.99)
     facts = {
         "cbdpi_Pendulum-v1": {"reward_spread": 10.0, "time_limit": 200},
         "cbdpi_LunarLanderContinuous-v3": {"reward_spread": 2.5, "time_limit": None},
     }
     table = study.transfer_table([pendulum, lander], facts)
     assert table.loc["critics"].tolist() == ["4 (#1)", "4 (#2)", "same"]
-    assert table.loc["loss.rho"].tolist() == ["40 (#2)", "10 (#3)", "4.0 x"]
+    assert table.loc["loss.rho"].tolist() == ["40 (#2)", "10 (#3)", "4 x"]
     assert table.loc["loss.greedy_q"].tolist() == ["min (#3)", "q_a (#1)", "differ"]
+    assert table.loc["loss.gamma", "best values"] == "1.04 x"  # close, not the same
     # in the rule's units rho agrees where the raw values are 4 x apart: 4 reward spreads on both
     assert table.loc["loss.rho / reward spread"].tolist() == ["4 (#2)", "4 (#3)", "same"]
     # gamma's horizon per time limit, where the env has one: 1 / (1 - 0.95) = 20 steps of 200
     horizon = table.loc["horizon 1/(1-gamma) / time limit"]
     assert horizon["cbdpi_Pendulum-v1"] == "0.1" and horizon["best values"] == "one study"
+    assert horizon["cbdpi_LunarLanderContinuous-v3"] == "–"  # no time limit: no horizon per limit
     assert "warm-up / median random episode" not in table.index  # no study searched it
 
 
