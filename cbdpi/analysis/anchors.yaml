@@ -27,11 +27,12 @@ envs:
     threshold: -200.0
   # The held-out check (conf/experiment/heldout.yaml): 5 seeds to 50k, 10 evaluation episodes
   # every 5k. Hopper-v5 terminates when it falls, from its first episodes on; falls count after
-  # the warm-up's random play. Swimmer-v5 never terminates.
+  # the longest warm-up of random play (the zoo's TQC and SAC: 10k frames; CBDPI: 1k), so that no
+  # algorithm's count holds random episodes. Swimmer-v5 never terminates.
   Hopper-v5:
     steps: [10000, 25000, 50000]
     verdict: [25000, 50000]
-    falls_after: 5000
+    falls_after: 10000
   Swimmer-v5:
     steps: [10000, 25000, 50000]
     verdict: [25000, 50000]

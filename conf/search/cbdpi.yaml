@@ -44,8 +44,9 @@ hydra:
       optim.actor_lr: tag(log, interval(3e-5, 3e-3))
       optim.vae_lr: tag(log, interval(3e-5, 3e-3))
       collector.init_random_frames: choice(500, 1000, 2000)
-      # the cost knobs, up to the env files' 4 critics x 256 x 10 steps (~0.1 s an update on one core:
-      # a trial of 8 critics x 256 x 5/10 steps ran at under 1 update/s beside another, hours a seed)
+      # the cost knobs, up to 4 critics x 256 x 10 steps, the Pendulum-v1 and InvertedPendulum-v5 files'
+      # cost (~0.1 s an update on one core: a trial of 8 critics x 256 x 5/10 steps ran at under 1
+      # update/s beside another, hours a seed)
       critics: choice(1, 2, 4)
       replay_buffer.batch_size: choice(64, 128, 256)
       schedule.critic_gradient_steps: choice(2, 5, 10)
