@@ -273,3 +273,21 @@ def test_the_figure_plots_the_iqm_the_training_return_and_the_falls_so_far(tmp_p
     _run(tmp_path / "pendulum" / "0", "tqc", 0, [-150.0], [(200, -1200.0, 0, "time limit")], "Pendulum-v1")
     pendulum = analysis.env_figure("Pendulum-v1", analysis.group(load_runs([tmp_path]))["Pendulum-v1"], reps=50)
     assert len(pendulum.axes) == 2
+
+
+def test_falls_are_counted_after_every_held_out_algorithms_random_warm_up():
+    # a training episode of random play is no fall of the algorithm: an env's fall count starts
+    # after the longest warm-up of the algorithms its experiment compares
+    from omegaconf import OmegaConf
+
+    from conftest import ROOT, compose_config
+
+    heldout = OmegaConf.load(ROOT / "conf" / "experiment" / "heldout.yaml").hydra.sweeper.params
+    for env in str(heldout.env).split(","):
+        if "falls_after" not in analysis.env_anchors(env):
+            continue
+        warm_ups = {
+            a: compose_config([f"env={env}", f"algo={a}"]).collector.init_random_frames
+            for a in str(heldout.algo).split(",")
+        }
+        assert analysis.env_anchors(env)["falls_after"] >= max(warm_ups.values()), (env, warm_ups)
