@@ -1,9 +1,9 @@
 hydra:
   run:
-    dir: /root/diag/tqc_ip
+    dir: ${run_dir:${resume},outputs/${env.name}/${now:%Y-%m-%d_%H-%M-%S}}
   sweep:
-    dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}
+    dir: /root/diag/tqc_ip_3seeds
+    subdir: seed_${seed}
   launcher:
     _target_: hydra._internal.core_plugins.basic_launcher.BasicLauncher
   sweeper:
@@ -96,7 +96,7 @@ hydra:
       - file
     disable_existing_loggers: false
   env: {}
-  mode: RUN
+  mode: MULTIRUN
   searchpath: []
   callbacks:
     note_new_directories:
@@ -104,8 +104,9 @@ hydra:
   output_subdir: ${hydra_subdir:${resume},${now:%Y-%m-%d_%H-%M-%S},${hydra.runtime.output_dir}}
   overrides:
     hydra:
-    - hydra.run.dir=/root/diag/tqc_ip
-    - hydra.mode=RUN
+    - hydra.sweep.dir=/root/diag/tqc_ip_3seeds
+    - hydra.sweep.subdir=seed_${seed}
+    - hydra.mode=MULTIRUN
     task:
     - env=InvertedPendulum-v5
     - algo=tqc
@@ -113,12 +114,14 @@ hydra:
     - eval.interval=1000
     - eval.episodes=5
     - threads=1
+    - seed=2
+    - resume=auto
   job:
     name: train
     chdir: null
-    override_dirname: algo=tqc,collector.total_frames=5000,env=InvertedPendulum-v5,eval.episodes=5,eval.interval=1000,threads=1
-    id: ???
-    num: ???
+    override_dirname: algo=tqc,collector.total_frames=5000,env=InvertedPendulum-v5,eval.episodes=5,eval.interval=1000,resume=auto,seed=2,threads=1
+    id: '2'
+    num: 2
     config_name: config
     env_set: {}
     env_copy: []
@@ -141,7 +144,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /root/diag/tqc_ip
+    output_dir: /root/diag/tqc_ip_3seeds/seed_2
     choices:
       algo: tqc
       env: InvertedPendulum-v5

@@ -1,12 +1,12 @@
 algo: tqc
 label: tqc eval.episodes=5
 critics: 4
-seed: 0
+seed: 1
 compile: true
 threads: 1
 device: auto
 precision: fp32
-resume: null
+resume: auto
 env:
   name: InvertedPendulum-v5
   constructor: torchrl.envs.GymEnv
@@ -71,7 +71,7 @@ logger:
   wandb:
     mode: offline
     project: cbdpi
-    group: null
+    group: /root/diag/tqc_ip_3seeds
 eval:
   interval: 1000
   episodes: 5

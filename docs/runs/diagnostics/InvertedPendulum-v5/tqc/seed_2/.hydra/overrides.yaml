@@ -4,3 +4,5 @@
 - eval.interval=1000
 - eval.episodes=5
 - threads=1
+- seed=2
+- resume=auto

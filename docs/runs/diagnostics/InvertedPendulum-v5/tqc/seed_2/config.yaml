@@ -1,12 +1,12 @@
 algo: tqc
-label: null
+label: tqc eval.episodes=5
 critics: 4
-seed: 0
+seed: 2
 compile: true
 threads: 1
 device: auto
 precision: fp32
-resume: null
+resume: auto
 env:
   name: InvertedPendulum-v5
   constructor: torchrl.envs.GymEnv
@@ -66,12 +66,12 @@ vae:
   latent_clip: null
 logger:
   backend: csv
-  exp_name: ${algo}_${env.name}
+  exp_name: tqc_InvertedPendulum-v5
   log_interval: 1000
   wandb:
     mode: offline
     project: cbdpi
-    group: null
+    group: /root/diag/tqc_ip_3seeds
 eval:
   interval: 1000
   episodes: 5

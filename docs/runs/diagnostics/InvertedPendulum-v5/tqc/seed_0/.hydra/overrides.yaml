@@ -1,0 +1,8 @@
+- env=InvertedPendulum-v5
+- algo=tqc
+- collector.total_frames=5000
+- eval.interval=1000
+- eval.episodes=5
+- threads=1
+- seed=0
+- resume=auto
