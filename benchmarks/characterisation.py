@@ -40,6 +40,10 @@ TUNING_ENVS: dict[str, tuple[str, ...]] = {
     "InvertedPendulum-v5": (),
     "LunarLanderContinuous-v3": ("collector.total_frames=7500",),
 }
+# env -> settings swept around the best trial besides the two most important: on
+# InvertedPendulum-v5, rho 30 left CBDPI pushing the pole down in 3 steps where rho 4 and 1
+# learned (one seed each, docs/results.md), so its sweep is run whatever the importances say.
+EXTRA_SENSITIVITY: dict[str, tuple[str, ...]] = {"InvertedPendulum-v5": ("loss.rho",)}
 FRESH_SEEDS = "3,4,5,6,7"
 SENSITIVITY_TOP = 2
 PARALLEL = ("hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
@@ -90,10 +94,13 @@ def write_followup_arguments(runs: Path, env: str) -> list[list[str]]:
     """Ask this checkout's ``cbdpi.study`` for the follow-ups of the finished study, once."""
     sweep = sweep_dir(runs, env)
     study = [sys.executable, "-m", "cbdpi.study", str(sweep)]
+    asks = [["--fresh-seeds", FRESH_SEEDS], ["--sensitivity-top", str(SENSITIVITY_TOP)]]
+    asks += [["--sensitivity", setting] for setting in EXTRA_SENSITIVITY.get(env, ())]
     lines = []
-    for extra in (["--fresh-seeds", FRESH_SEEDS], ["--sensitivity-top", str(SENSITIVITY_TOP)]):
+    for extra in asks:
         out = subprocess.run([*study, *extra], cwd=ROOT, capture_output=True, text=True, check=True)
-        lines += [line for line in out.stdout.splitlines() if line.strip()]
+        # a setting among the most important is swept once
+        lines += [line for line in out.stdout.splitlines() if line.strip() and line not in lines]
     path = sweep / ARGUMENTS_FILE
     path.with_suffix(".tmp").write_text("\n".join(lines) + "\n")
     path.with_suffix(".tmp").replace(path)

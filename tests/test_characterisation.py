@@ -2,6 +2,7 @@
 from wherever the runs stand, without running any (--dry-run)."""
 
 import shlex
+import subprocess
 
 import pytest
 
@@ -72,3 +73,28 @@ def test_a_held_out_checkout_without_the_held_out_experiment_is_refused(tmp_path
             ["--checkout", str(ROOT), "--runs", str(tmp_path), "--heldout-peers", str(tmp_path), "--dry-run"]
         )
     assert stop.value.code == 2 and "--heldout-peers" in capsys.readouterr().err
+
+
+def test_the_follow_ups_are_asked_once_with_an_envs_own_sweeps_and_none_twice(tmp_path, monkeypatch):
+    characterisation = load_benchmark("characterisation")
+    (tmp_path / "search_cbdpi_InvertedPendulum-v5").mkdir()
+    answers = {  # what cbdpi.study prints for each ask
+        "--fresh-seeds": "env=X seed=3,4 hydra.sweep.dir=/s/best_fresh_seeds",
+        "--sensitivity-top": "env=X loss.rho=1,3 hydra.sweep.dir=/s/sensitivity_loss.rho\nenv=X optim.actor_lr=1,2 hydra.sweep.dir=/s/a",
+        "--sensitivity": "env=X loss.rho=1,3 hydra.sweep.dir=/s/sensitivity_loss.rho",
+    }
+    asked = []
+
+    def study(command, **_):
+        asked.append(command[-2:])
+        return subprocess.CompletedProcess(command, 0, stdout=answers[command[-2]] + "\n")
+
+    monkeypatch.setattr(characterisation.subprocess, "run", study)
+    lines = characterisation.write_followup_arguments(tmp_path, "InvertedPendulum-v5")
+    assert asked == [["--fresh-seeds", "3,4,5,6,7"], ["--sensitivity-top", "2"], ["--sensitivity", "loss.rho"]]
+    assert [line[-1] for line in lines] == [
+        "hydra.sweep.dir=/s/best_fresh_seeds",
+        "hydra.sweep.dir=/s/sensitivity_loss.rho",
+        "hydra.sweep.dir=/s/a",
+    ]
+    assert characterisation.followup_arguments(tmp_path, "InvertedPendulum-v5") == lines  # written once, read back
