@@ -85,9 +85,8 @@ def followup_arguments(runs: Path, env: str) -> list[list[str]] | None:
     """The follow-ups' arguments, one list per sweep, once written; None before. Split at
     whitespace only: the quotes ``cbdpi.study`` puts around a value are Hydra's, kept for it."""
     path = sweep_dir(runs, env) / ARGUMENTS_FILE
-    if not path.is_file() or not path.read_text().strip():
-        return None
-    return [line.split() for line in path.read_text().splitlines() if line.strip()]
+    lines = path.read_text().splitlines() if path.is_file() else []
+    return [line.split() for line in lines if line.strip()] or None
 
 
 def write_followup_arguments(runs: Path, env: str) -> list[list[str]]:
@@ -101,10 +100,10 @@ def write_followup_arguments(runs: Path, env: str) -> list[list[str]]:
         out = subprocess.run([*study, *extra], cwd=ROOT, capture_output=True, text=True, check=True)
         # a setting among the most important is swept once
         lines += [line for line in out.stdout.splitlines() if line.strip() and line not in lines]
-    path = sweep / ARGUMENTS_FILE
-    path.with_suffix(".tmp").write_text("\n".join(lines) + "\n")
-    path.with_suffix(".tmp").replace(path)
-    return followup_arguments(runs, env)
+    staging = sweep / (ARGUMENTS_FILE + ".tmp")
+    staging.write_text("\n".join(lines) + "\n")
+    staging.replace(sweep / ARGUMENTS_FILE)
+    return [line.split() for line in lines]
 
 
 def announce(what: str) -> None:
