@@ -8,21 +8,26 @@ seeded, so a rule's value is the same on every machine), only when a derived set
 
     python -m cbdpi.rule env.name=Hopper-v5     # the probe's facts and each derived setting, one JSON line
 
-Each entry names the facts it reads and says why; docs/rule.md has the evidence for each and
-what the studies left to the env files.
+The entries live in ``conf/rule.yaml``: a probe entry is a coefficient in one of the probe's units
+(``PROBE_UNITS``: rho per reward spread, ...) times the env's fact; a constant or cost entry is the
+same value on every env. ``cbdpi.rule_derivation`` writes that file from the hyper-parameter
+studies by docs/rule.md's procedure; docs/rule.md has the evidence for each entry and what the
+studies left to the env files.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-PAPER_RHO = 4.0  # 4.2: the paper's rho, on BipedalWalker-v3
+RULE_FILE = Path(__file__).resolve().parents[1] / "conf" / "rule.yaml"
 
 
 def _significant(value: float, digits: int = 2) -> float:
@@ -32,24 +37,75 @@ def _significant(value: float, digits: int = 2) -> float:
 
 
 @dataclass(frozen=True)
+class ProbeUnit:
+    """A setting in the probe's units: the form in which one coefficient can serve envs whose raw
+    best values differ (``to_unit``: the setting's value and the env's fact to the unit;
+    ``from_unit``: back)."""
+
+    name: str
+    setting: str
+    fact: str  # cbdpi.probe.probe_env's key
+    to_unit: Callable[[float, float], float]
+    from_unit: Callable[[float, float], float]
+
+
+PROBE_UNITS = (
+    ProbeUnit("loss.rho / reward spread", "loss.rho", "reward_spread", lambda v, f: v / f, lambda u, f: u * f),
+    ProbeUnit(
+        "warm-up / median random episode",
+        "collector.init_random_frames",
+        "episode_length_median",
+        lambda v, f: v / f,
+        lambda u, f: u * f,
+    ),
+    ProbeUnit(
+        "horizon 1/(1-gamma) / time limit",
+        "loss.gamma",
+        "time_limit",
+        lambda v, f: 1 / (1 - v) / f,
+        lambda u, f: 1 - 1 / (u * f),
+    ),
+)
+UNITS = {u.name: u for u in PROBE_UNITS}
+
+
+@dataclass(frozen=True)
 class Derived:
-    """One setting the rule derives: its value from the probe's facts, and why."""
+    """One setting the rule gives: its value from the probe's facts, and why."""
 
     setting: str
     reads: tuple[str, ...]  # the probe's facts it depends on (cbdpi.probe.probe_env's keys)
-    value: Callable[[dict], float | int]
+    value: Callable[[dict], float | int | str]
     why: str
 
 
-RULE: tuple[Derived, ...] = (
-    Derived(
-        "loss.rho",
-        ("reward_spread",),
-        lambda facts: max(PAPER_RHO, _significant(2.5 * facts["reward_spread"])),
-        "the dueling head's advantage range (3.2.2): 2.5 x the spread (p95 - p5) of the per-step "
-        "rewards of random play, the episodes' last steps left out, and at least the paper's 4",
-    ),
-)
+def _probe_value(unit: ProbeUnit, coefficient: float, bounds: Sequence[float], integer: bool):
+    low, high = bounds
+
+    def value(facts: dict) -> float | int:
+        derived = min(max(_significant(unit.from_unit(coefficient, facts[unit.fact])), low), high)
+        return int(round(derived)) if integer else derived
+
+    return value
+
+
+def load_rule(path: Path = RULE_FILE) -> tuple[Derived, ...]:
+    """The rule's entries as ``conf/rule.yaml`` gives them (docs/rule.md: how they are decided)."""
+    entries = OmegaConf.to_container(OmegaConf.load(path).settings)
+    rule = []
+    for setting, entry in entries.items():
+        why = entry["why"]
+        if entry["kind"] == "probe":
+            unit = UNITS[entry["unit"]]
+            bounds = entry.get("bounds") or (-math.inf, math.inf)
+            integer = all(isinstance(b, int) for b in bounds)
+            rule.append(Derived(setting, (unit.fact,), _probe_value(unit, entry["value"], bounds, integer), why))
+        else:  # a constant or a cost knob: the same value on every env
+            rule.append(Derived(setting, (), lambda facts, v=entry["value"]: v, why))
+    return tuple(rule)
+
+
+RULE: tuple[Derived, ...] = load_rule()
 RULED = {d.setting: d for d in RULE}
 
 
@@ -86,7 +142,8 @@ def rule_value(setting: str, root: DictConfig) -> float | int:
 
     if setting not in RULED:
         raise ConfigError(f"${{rule:{setting}}}: the rule derives {', '.join(RULED)}, not {setting}")
-    return RULED[setting].value(env_facts(root.env))
+    derived = RULED[setting]
+    return derived.value(env_facts(root.env) if derived.reads else {})  # a constant probes nothing
 
 
 def derived_settings(cfg: DictConfig) -> dict[str, dict]:
@@ -111,9 +168,12 @@ def describe_rule(cfg: DictConfig) -> str | None:
     ruled = [d for d in RULE if _interpolated(cfg, d.setting)]
     if not ruled:
         return None
-    facts = env_facts(cfg.env)
-    parts = [f"{d.setting}={d.value(facts)} ({', '.join(f'{n} {facts[n]:.3g}' for n in d.reads)})" for d in ruled]
-    return "rule for the env (cbdpi/rule.py, probed): " + "; ".join(parts)
+    facts = env_facts(cfg.env) if any(d.reads for d in ruled) else {}
+    parts = [
+        f"{d.setting}={d.value(facts)} ({', '.join(f'{n} {facts[n]:.3g}' for n in d.reads) or 'constant'})"
+        for d in ruled
+    ]
+    return "rule for the env (cbdpi/rule.py, conf/rule.yaml): " + "; ".join(parts)
 
 
 def _interpolated(cfg: DictConfig, setting: str) -> bool:

@@ -528,25 +528,14 @@ def _agreement(values: list) -> str:
     return "differ"
 
 
-# a searched setting in the probe's units (cbdpi.probe): the form a rule for a new env takes
-PROBE_UNITS = (
-    ("loss.rho / reward spread", "loss.rho", "reward_spread", lambda value, fact: value / fact),
-    (
-        "warm-up / median random episode",
-        "collector.init_random_frames",
-        "episode_length_median",
-        lambda value, fact: value / fact,
-    ),
-    ("horizon 1/(1-gamma) / time limit", "loss.gamma", "time_limit", lambda value, fact: 1 / (1 - value) / fact),
-)
-
-
 def transfer_table(reports: Sequence[dict], facts: dict[str, dict] | None = None):
     """What transfers across envs (pandas): per searched setting, each study's best value and the
     setting's importance rank for the return there (1: explains the most), and how far apart the
     best values are. ``facts``: per study, its env's probe (``cbdpi.rule.env_facts``), which adds
-    the settings in the probe's units (``PROBE_UNITS``: rho per reward spread, ...)."""
+    the settings in the probe's units (``cbdpi.rule.PROBE_UNITS``: rho per reward spread, ...)."""
     import pandas as pd
+
+    from cbdpi.rule import PROBE_UNITS
 
     rows: dict[str, dict] = {}
     for report in reports:
@@ -555,9 +544,10 @@ def transfer_table(reports: Sequence[dict], facts: dict[str, dict] | None = None
         for name, value in best.items():
             rows.setdefault(name, {})[report["study"]] = (value, ranks.get(name))
         probe = (facts or {}).get(report["study"], {})
-        for row, setting, fact, unit in PROBE_UNITS:
-            if setting in best and probe.get(fact):  # a fact of 0 or none (no time limit) gives no unit
-                rows.setdefault(row, {})[report["study"]] = (unit(best[setting], probe[fact]), ranks.get(setting))
+        for unit in PROBE_UNITS:
+            if unit.setting in best and probe.get(unit.fact):  # a fact of 0 or none (no time limit) gives no unit
+                value = unit.to_unit(best[unit.setting], probe[unit.fact])
+                rows.setdefault(unit.name, {})[report["study"]] = (value, ranks.get(unit.setting))
     table = {}
     for name, per_study in rows.items():
         cells = {
@@ -639,7 +629,10 @@ def write_document(paths: Sequence[str], path: str) -> None:
             f"![{env}: trials, Pareto front, importances and sensitivity]({figure})",
         ]
     if len(reports) > 1:
-        table = transfer_table(reports, _env_facts(reports))
+        from cbdpi.rule_derivation import derive_rule, evidence, rule_markdown  # it reads this module
+
+        facts = _env_facts(reports)
+        table = transfer_table(reports, facts)
         lines += [
             "",
             "## What transfers across envs",
@@ -647,6 +640,12 @@ def write_document(paths: Sequence[str], path: str) -> None:
             "Each env's best value (the setting's importance rank for the return there) and how far apart the best values are:",
             "",
             table.to_markdown(),
+            "",
+            "## What the rule takes from them",
+            "",
+            "docs/rule.md's procedure (`python -m cbdpi.rule_derivation`), setting by setting:",
+            "",
+            rule_markdown(derive_rule([evidence(r, facts[r["study"]]) for r in reports])),
         ]
     with open(path, "w") as f:
         f.write("\n".join(lines) + "\n")

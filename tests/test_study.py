@@ -364,11 +364,13 @@ def test_one_command_writes_every_studys_tables_and_figure_and_the_transfer_tabl
     doc.parent.mkdir()
     assert study.main([str(pendulum), "--document", str(doc), "--transfer", str(car)]) == 0
     text = doc.read_text()
-    assert text.count("\n## ") == 3  # two studies and the transfer table
+    assert text.count("\n## ") == 4  # two studies, the transfer table and the rule's decisions
     assert "## Pendulum-v1" in text and "## MountainCarContinuous-v0" in text and "## What transfers" in text
+    decided = {row[0]: row[1:] for row in _rows(text.split("## What the rule takes from them")[1])}
+    assert decided["`loss.alpha`"][0] == "constant"  # the same best trial twice: the envs agree
     assert (doc.parent / "study_Pendulum-v1.png").is_file() and (
         doc.parent / "study_MountainCarContinuous-v0.png"
     ).is_file()
-    transfer = _rows(text.split("## What transfers")[1])
+    transfer = _rows(text.split("## What transfers")[1].split("## What the rule")[0])
     by_setting = {row[0]: row[1:] for row in transfer}
     assert by_setting["critics"][-1] == "same" and by_setting["loss.alpha"][-1] == "same"  # the same best trial twice

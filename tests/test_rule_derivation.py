@@ -1,0 +1,185 @@
+"""docs/rule.md's procedure (cbdpi/rule_derivation.py) on studies with known answers, worked by
+hand: constants, probe-derived entries, the cost knobs, rho's own clause, what stays the env
+files', the written rule read back by cbdpi.rule, and bad input."""
+
+import json
+import math
+
+import pytest
+from omegaconf import OmegaConf
+
+from cbdpi import rule_derivation
+from cbdpi.rule import RULED, derived_settings, load_rule
+from cbdpi.rule_derivation import StudyEvidence, derive_rule, write_rule
+from conftest import ROOT, compose_config
+
+LOG = {"name": "LogUniformDistribution", "attributes": {"low": 3e-5, "high": 3e-3}}
+RHO = {"name": "LogUniformDistribution", "attributes": {"low": 1.0, "high": 100.0}}
+WARMUP = {"name": "CategoricalDistribution", "attributes": {"choices": [500, 1000, 2000]}}
+GREEDY = {"name": "CategoricalDistribution", "attributes": {"choices": ["min", "q_a"]}}
+CRITICS = {"name": "CategoricalDistribution", "attributes": {"choices": [1, 2, 4]}}
+BATCH = {"name": "CategoricalDistribution", "attributes": {"choices": [64, 128, 256]}}
+DISTRIBUTIONS = {
+    "optim.critic_lr": LOG,
+    "optim.actor_lr": LOG,
+    "optim.vae_lr": LOG,
+    "loss.rho": RHO,
+    "collector.init_random_frames": WARMUP,
+    "loss.greedy_q": GREEDY,
+    "critics": CRITICS,
+    "replay_buffer.batch_size": BATCH,
+}
+
+
+def study(env, best, seed_range, pareto=(), sensitivity=None, facts=None):
+    points = [{"gflops": g, "return": r, "params": {**best, **p}} for g, r, p in pareto]
+    points.append({"gflops": 1.0, "return": sum(seed_range) / 2, "params": best})  # the best trial is on the front
+    return StudyEvidence(
+        env=env,
+        best=best,
+        seed_range=seed_range,
+        pareto=sorted(points, key=lambda p: p["gflops"]),
+        sensitivity=sensitivity or {},
+        distributions=DISTRIBUTIONS,
+        facts={"reward_spread": 10.0, "episode_length_median": 100.0, "time_limit": 200, **(facts or {})},
+    )
+
+
+def base(**given):
+    return {
+        "optim.critic_lr": 1e-3,
+        "optim.actor_lr": 1e-4,
+        "optim.vae_lr": 1e-3,
+        "loss.rho": 25.0,
+        "collector.init_random_frames": 1000,
+        "loss.greedy_q": "min",
+        "critics": 4,
+        "replay_buffer.batch_size": 128,
+        **given,
+    }
+
+
+def decisions(*studies):
+    return {d.setting: d for d in derive_rule(studies)}
+
+
+def test_values_within_3x_make_a_constant_the_geometric_mean_to_one_digit():
+    made = decisions(
+        study("A", base(**{"optim.critic_lr": 1e-3}), (0, 10)),
+        study("B", base(**{"optim.critic_lr": 2e-3}), (0, 10)),
+        study("C", base(**{"optim.critic_lr": 2.5e-3}), (0, 10)),
+    )
+    critic_lr = made["optim.critic_lr"]
+    # (1e-3 x 2e-3 x 2.5e-3)^(1/3) = 1.71e-3, to one digit 2e-3
+    assert (critic_lr.kind, critic_lr.value) == ("constant", 0.002)
+    assert "within 2.5x" in critic_lr.why
+
+
+def test_values_more_than_3x_apart_stay_the_env_files_unless_their_curves_are_flat():
+    far = [base(**{"optim.actor_lr": 3e-5}), base(**{"optim.actor_lr": 3e-3})]  # 100x apart
+    made = decisions(study("A", far[0], (0, 10)), study("B", far[1], (0, 10)))
+    assert (made["optim.actor_lr"].kind, made["optim.actor_lr"].value) == ("env files", None)
+    # swept on A only, every value's mean within A's best seeds (0..10): flat, so one constant serves
+    flat = {"optim.actor_lr": [[1e-5, 2.0, 0.0, 4.0], [3e-5, 5.0, 0.0, 10.0], [1e-4, 9.9, 8.0, 12.0]]}
+    made = decisions(study("A", far[0], (0, 10), sensitivity=flat), study("B", far[1], (0, 10)))
+    assert (made["optim.actor_lr"].kind, made["optim.actor_lr"].value) == ("constant", 0.0003)  # sqrt(3e-5 x 3e-3)
+    # one value's mean below the seed range: the curve is not flat
+    steep = {"optim.actor_lr": [[1e-5, -1.0, -3.0, 1.0], [3e-5, 5.0, 0.0, 10.0]]}
+    made = decisions(study("A", far[0], (0, 10), sensitivity=steep), study("B", far[1], (0, 10)))
+    assert made["optim.actor_lr"].kind == "env files"
+
+
+def test_a_categorical_setting_is_a_constant_where_every_env_picks_the_same_choice():
+    same = decisions(study("A", base(), (0, 10)), study("B", base(), (0, 10)))
+    assert (same["loss.greedy_q"].kind, same["loss.greedy_q"].value) == ("constant", "min")
+    apart = decisions(study("A", base(), (0, 10)), study("B", base(**{"loss.greedy_q": "q_a"}), (0, 10)))
+    assert apart["loss.greedy_q"].kind == "env files"
+
+
+def test_values_that_agree_within_2x_in_a_probe_unit_are_derived_from_the_probe_and_read_back(tmp_path):
+    # warm-ups 500 and 2000 (4x apart) over median random episodes of 50 and 250: 10 and 8 episodes
+    made = decisions(
+        study("A", base(**{"collector.init_random_frames": 500}), (0, 10), facts={"episode_length_median": 50.0}),
+        study("B", base(**{"collector.init_random_frames": 2000}), (0, 10), facts={"episode_length_median": 250.0}),
+    )
+    warmup = made["collector.init_random_frames"]
+    assert (warmup.kind, warmup.unit, warmup.bounds) == ("probe", "warm-up / median random episode", (500, 2000))
+    assert warmup.value == pytest.approx(8.9)  # sqrt(10 x 8) = 8.94, to 2 digits
+    path = tmp_path / "rule.yaml"
+    write_rule(list(made.values()), ["A", "B"], str(path))
+    read = {d.setting: d for d in load_rule(path)}
+    derive = read["collector.init_random_frames"].value
+    assert derive({"episode_length_median": 120.0}) == 1100  # 8.9 x 120 = 1068, to 2 digits; an int
+    assert derive({"episode_length_median": 1000.0}) == 2000  # held at the searched range's top
+    assert derive({"episode_length_median": 6.0}) == 500  # and at its bottom
+    assert read["optim.critic_lr"].value({}) == 0.001  # a constant reads no fact
+    assert "optim.actor_lr" in made and "optim.actor_lr" in read  # both envs' 1e-4: a constant
+    assert OmegaConf.load(path).studies == ["A", "B"]
+
+
+def test_the_cost_knobs_take_each_envs_cheapest_point_within_the_best_seeds_and_the_largest_of_those():
+    a = study(
+        "A",
+        base(critics=4, **{"replay_buffer.batch_size": 256}),
+        (-600.0, -400.0),
+        # 0.2 GFLOPs scores -700, outside -600..-400; 0.5 scores -550, inside: A's cheapest enough point
+        pareto=[(0.2, -700.0, {"critics": 1, "replay_buffer.batch_size": 64}), (0.5, -550.0, {"critics": 2})],
+    )
+    b = study(
+        "B", base(critics=4, **{"replay_buffer.batch_size": 64}), (100.0, 300.0), pareto=[(0.3, 150.0, {"critics": 1})]
+    )
+    made = decisions(a, b)
+    assert (made["critics"].kind, made["critics"].value) == ("cost", 2)  # A's 2, B's 1
+    assert made["replay_buffer.batch_size"].value == 256  # A's point keeps its best trial's 256, B's 64
+    assert "A 2 (0.5 GFLOPs, return -550)" in made["critics"].why
+
+
+def test_rho_keeps_its_probe_entry_while_the_best_rho_lies_within_1_to_10_reward_spreads():
+    # spreads of 10: rho 25 is 2.5 spreads on A and 60 is 6 on B; an env with no spread does not count
+    made = decisions(
+        study("A", base(), (0, 10)),
+        study("B", base(**{"loss.rho": 60.0}), (0, 10)),
+        study("C", base(**{"loss.rho": 4.5}), (0, 10), facts={"reward_spread": 0.0}),
+    )
+    rho = made["loss.rho"]
+    assert (rho.kind, rho.value, rho.unit, rho.bounds) == ("probe", 2.5, "loss.rho / reward spread", (4.0, math.inf))
+    # rho 2 over a spread of 10 is 0.2 spreads: the clause ends, and the general steps decide
+    made = decisions(study("A", base(**{"loss.rho": 2.0}), (0, 10)), study("B", base(**{"loss.rho": 60.0}), (0, 10)))
+    assert made["loss.rho"].kind == "env files"  # 30x apart, and 0.2 vs 6 spreads: 30x in the unit too
+
+
+def test_the_committed_rule_file_is_what_the_rule_reads_and_config_yaml_defers_to_it():
+    committed = OmegaConf.load(ROOT / "conf" / "rule.yaml")
+    assert set(RULED) == set(committed.settings)
+    config = OmegaConf.load(ROOT / "conf" / "config.yaml")
+    for setting in committed.settings:
+        parent, _, key = setting.rpartition(".")
+        node = OmegaConf.select(config, parent) if parent else config
+        assert OmegaConf.to_container(node)[key] == f"${{rule:{setting}}}", setting
+    # the paper's settings give every setting the rule gives: the rule takes none of them
+    paper = compose_config(["env=Pendulum-v1", "+experiment=paper"])
+    assert not [s for s, d in derived_settings(paper).items() if d["in_use"]]
+
+
+def test_the_command_answers_one_study_or_a_study_without_seeds_in_one_line(tmp_path, capsys):
+    export = ROOT / "docs" / "runs" / "studies" / "cbdpi_Pendulum-v1"
+    assert rule_derivation.main([str(export)]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line == "cbdpi: error: the rule needs the studies of at least two envs to compare"
+    unfinished = tmp_path / "cbdpi_Pendulum-v1"
+    unfinished.mkdir()
+    (unfinished / "study.json").write_text(json.dumps({"study": "cbdpi_Pendulum-v1", "complete": 0}))
+    assert rule_derivation.main([str(export), str(unfinished)]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert "no complete trial with its seeds' values yet" in line
+
+
+def test_the_command_on_the_exported_studies_prints_one_decision_per_searched_setting(capsys):
+    exports = sorted((ROOT / "docs" / "runs" / "studies").glob("cbdpi_*"))
+    assert rule_derivation.main([str(p) for p in exports[:2]]) == 0
+    table = capsys.readouterr().out.splitlines()
+    assert table[0] == "| setting | the rule takes | value | from |"
+    assert len(table) == 2 + 16  # the 16 searched settings
+    assert rule_derivation.main([*map(str, exports[:2]), "--json"]) == 0
+    made = {d["setting"]: d for d in json.loads(capsys.readouterr().out)}
+    assert made["critics"]["kind"] == "cost" and made["critics"]["value"] in (1, 2, 4)
