@@ -13,7 +13,8 @@ checkpoint.
 The held-out check (``conf/experiment/heldout.yaml``) runs from a checkout of its own, one that has
 that file: ``--heldout-peers`` (TQC and the zoo's SAC, which need no rule) and ``--heldout-cbdpi``
 (CBDPI with the rule: a checkout of the commit the rule was fixed at), after the studies, into
-``<runs>/heldout``.
+``<runs>/heldout``; the latter then runs BipedalWalker-v3 to 100k with the rule
+(``conf/experiment/heldout_bipedal.yaml``) into ``<runs>/heldout_bipedal``.
 
     python benchmarks/characterisation.py --checkout ~/cbdpi-study --runs ~/cbdpi-runs
     python benchmarks/characterisation.py --checkout ~/cbdpi-study --runs ~/cbdpi-runs --dry-run
@@ -48,6 +49,10 @@ FRESH_SEEDS = "3,4,5,6,7"
 SENSITIVITY_TOP = 2
 PARALLEL = ("hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
 HELDOUT_ALGOS = {"heldout_peers": "tqc,sac_zoo", "heldout_cbdpi": "cbdpi"}
+HELDOUT_NEEDS = {
+    "heldout_peers": "conf/experiment/heldout.yaml",
+    "heldout_cbdpi": "conf/experiment/heldout_bipedal.yaml",
+}
 ARGUMENTS_FILE = "sensitivity_arguments.txt"
 
 
@@ -66,9 +71,16 @@ def study_command(checkout: Path, runs: Path, env: str) -> list[str]:
     return train_command(checkout, arguments)
 
 
-def heldout_command(checkout: Path, runs: Path, algos: str) -> list[str]:
+def heldout_commands(checkout: Path, runs: Path, stage: str) -> list[list[str]]:
+    """A held-out stage's sweeps: Hopper-v5 and Swimmer-v5 for its algorithms, and for CBDPI
+    BipedalWalker-v3 to 100k after them."""
+    algos = HELDOUT_ALGOS[stage]
     arguments = ["+experiment=heldout", f"hydra.sweeper.params.algo={algos}", f"hydra.sweep.dir={runs / 'heldout'}"]
-    return train_command(checkout, arguments)
+    commands = [train_command(checkout, arguments)]
+    if stage == "heldout_cbdpi":
+        bipedal = ["+experiment=heldout_bipedal", f"hydra.sweep.dir={runs / 'heldout_bipedal'}"]
+        commands.append(train_command(checkout, bipedal))
+    return commands
 
 
 def checked_checkout(parser, option: str, path: Path, dry_run: bool, needs: str = "train.py") -> Path:
@@ -130,9 +142,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     checkout = checked_checkout(parser, "--checkout", args.checkout, args.dry_run)
     heldout = {
-        stage: checked_checkout(
-            parser, f"--{stage.replace('_', '-')}", path, args.dry_run, "conf/experiment/heldout.yaml"
-        )
+        stage: checked_checkout(parser, f"--{stage.replace('_', '-')}", path, args.dry_run, HELDOUT_NEEDS[stage])
         for stage in HELDOUT_ALGOS
         if (path := getattr(args, stage)) is not None
     }
@@ -155,8 +165,9 @@ def main(argv=None) -> int:
                 print("characterisation: a run of that sweep failed (its summary.json says why)", file=sys.stderr)
     for stage, stage_checkout in heldout.items():
         announce(stage.replace("_", " "))
-        if not run_step(heldout_command(stage_checkout, runs, HELDOUT_ALGOS[stage]), stage_checkout, args.dry_run):
-            print("characterisation: a held-out run failed (its summary.json says why)", file=sys.stderr)
+        for command in heldout_commands(stage_checkout, runs, stage):
+            if not run_step(command, stage_checkout, args.dry_run):
+                print("characterisation: a held-out run failed (its summary.json says why)", file=sys.stderr)
     announce("done")
     return 0
 

@@ -60,9 +60,11 @@ def test_the_held_out_runs_come_after_the_studies_from_their_own_checkouts(tmp_p
         tmp_path, capsys, "--env", "Pendulum-v1", "--heldout-peers", str(ROOT), "--heldout-cbdpi", str(ROOT)
     )
     assert "+search=cbdpi_Pendulum-v1" in commands[0]
-    peers, cbdpi = commands[-2:]
+    peers, cbdpi, bipedal = commands[-3:]
     assert "+experiment=heldout" in peers and "hydra.sweeper.params.algo=tqc,sac_zoo" in peers
     assert "hydra.sweeper.params.algo=cbdpi" in cbdpi and f"hydra.sweep.dir={tmp_path}/heldout" in cbdpi
+    # CBDPI's checkout (the rule's commit) then runs BipedalWalker-v3 to 100k with the rule
+    assert "+experiment=heldout_bipedal" in bipedal and f"hydra.sweep.dir={tmp_path}/heldout_bipedal" in bipedal
     assert (ROOT / "conf" / "experiment" / "heldout.yaml").is_file()
 
 

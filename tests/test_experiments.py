@@ -220,3 +220,20 @@ def test_a_stopped_study_continues_without_losing_or_repeating_a_trial(tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     complete = [t for t in _trials(sweep / "optuna.db") if t.state.name == "COMPLETE"]
     assert len(complete) == 3 and len({tuple(sorted(t.params.items())) for t in complete}) == 3
+
+
+def test_bipedalwalker_with_the_rule_is_evaluated_as_the_peers_runs_it_is_compared_with_were():
+    cfg = compose_config(["+experiment=heldout_bipedal", "seed=0"])
+    assert (cfg.env.name, cfg.algo, cfg.collector.total_frames, cfg.label) == (
+        "BipedalWalker-v3",
+        "cbdpi",
+        100_000,
+        "CBDPI (rule)",
+    )
+    for peer in ("tqc", "sac_zoo", "crossq", "td3"):
+        ran = OmegaConf.load(ROOT / "docs" / "runs" / "BipedalWalker-v3" / peer / "0" / "config.yaml")
+        assert ran.eval == cfg.eval and ran.collector.total_frames == cfg.collector.total_frames, peer
+    # the env file gives CBDPI nothing: every setting the rule gives is the rule's
+    from cbdpi.rule import RULED, _interpolated
+
+    assert all(_interpolated(cfg, setting) for setting in RULED)
