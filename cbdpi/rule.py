@@ -40,7 +40,8 @@ def _significant(value: float, digits: int = 2) -> float:
 class ProbeUnit:
     """A setting in the probe's units: the form in which one coefficient can serve envs whose raw
     best values differ (``to_unit``: the setting's value and the env's fact to the unit;
-    ``from_unit``: back)."""
+    ``from_unit``: a coefficient and the env's fact back to the setting, rounded to 2 significant
+    digits in the quantity the unit scales, so that it does not move with a simulator's last bits)."""
 
     name: str
     setting: str
@@ -50,20 +51,26 @@ class ProbeUnit:
 
 
 PROBE_UNITS = (
-    ProbeUnit("loss.rho / reward spread", "loss.rho", "reward_spread", lambda v, f: v / f, lambda u, f: u * f),
+    ProbeUnit(
+        "loss.rho / reward spread",
+        "loss.rho",
+        "reward_spread",
+        lambda v, f: v / f,
+        lambda u, f: _significant(u * f),
+    ),
     ProbeUnit(
         "warm-up / median random episode",
         "collector.init_random_frames",
         "episode_length_median",
         lambda v, f: v / f,
-        lambda u, f: u * f,
+        lambda u, f: _significant(u * f),
     ),
-    ProbeUnit(
+    ProbeUnit(  # rounded as a horizon in steps: gamma's own 2 digits would allow only 0.95-0.99's five values
         "horizon 1/(1-gamma) / time limit",
         "loss.gamma",
         "time_limit",
         lambda v, f: 1 / (1 - v) / f,
-        lambda u, f: 1 - 1 / (u * f),
+        lambda u, f: 1 - 1 / _significant(u * f),
     ),
 )
 UNITS = {u.name: u for u in PROBE_UNITS}
@@ -79,11 +86,20 @@ class Derived:
     why: str
 
 
-def _probe_value(unit: ProbeUnit, coefficient: float, bounds: Sequence[float], integer: bool):
+def _probe_value(setting: str, unit: ProbeUnit, coefficient: float, bounds: Sequence[float], integer: bool):
     low, high = bounds
 
     def value(facts: dict) -> float | int:
-        derived = min(max(_significant(unit.from_unit(coefficient, facts[unit.fact])), low), high)
+        from cbdpi.errors import ConfigError
+
+        fact = facts.get(unit.fact)
+        try:
+            derived = min(max(unit.from_unit(coefficient, fact), low), high)
+        except (TypeError, ZeroDivisionError):  # no such fact (no episode ended in the probe, no time limit)
+            raise ConfigError(
+                f"env.name={facts.get('env')}: the rule derives {setting} from the probe's {unit.fact}, "
+                f"which is {fact} for this env; give {setting}"
+            ) from None
         return int(round(derived)) if integer else derived
 
     return value
@@ -98,8 +114,8 @@ def load_rule(path: Path = RULE_FILE) -> tuple[Derived, ...]:
         if entry["kind"] == "probe":
             unit = UNITS[entry["unit"]]
             bounds = entry.get("bounds") or (-math.inf, math.inf)
-            integer = all(isinstance(b, int) for b in bounds)
-            rule.append(Derived(setting, (unit.fact,), _probe_value(unit, entry["value"], bounds, integer), why))
+            value = _probe_value(setting, unit, entry["value"], bounds, bool(entry.get("integer")))
+            rule.append(Derived(setting, (unit.fact,), value, why))
         else:  # a constant or a cost knob: the same value on every env
             rule.append(Derived(setting, (), lambda facts, v=entry["value"]: v, why))
     return tuple(rule)
@@ -107,6 +123,35 @@ def load_rule(path: Path = RULE_FILE) -> tuple[Derived, ...]:
 
 RULE: tuple[Derived, ...] = load_rule()
 RULED = {d.setting: d for d in RULE}
+
+
+def configuration_gaps(rule_file: Path = RULE_FILE) -> list[str]:
+    """What ``conf/config.yaml`` and ``conf/experiment/paper.yaml`` lack for the rule of
+    ``rule_file``: a setting of the rule that config.yaml does not defer to it, a ``${rule:...}``
+    the rule does not give, a setting of the rule the paper's settings do not put back."""
+    settings = set(OmegaConf.load(rule_file).settings)
+    conf = RULE_FILE.parent
+    config = OmegaConf.to_container(OmegaConf.load(conf / "config.yaml"))
+    paper = OmegaConf.load(conf / "experiment" / "paper.yaml")
+
+    def flat(node: dict, prefix: str = ""):
+        for key, value in node.items():
+            if isinstance(value, dict):
+                yield from flat(value, f"{prefix}{key}.")
+            else:
+                yield f"{prefix}{key}", value
+
+    deferring = {k for k, v in flat(config) if isinstance(v, str) and v.startswith("${rule:")}
+    gaps = [f"conf/config.yaml: {s} is not ${{rule:{s}}}" for s in sorted(settings - deferring)]
+    gaps += [
+        f"conf/config.yaml: ${{rule:{s}}}, which conf/rule.yaml does not give" for s in sorted(deferring - settings)
+    ]
+    gaps += [
+        f"conf/experiment/paper.yaml: {s} not given (the paper's value)"
+        for s in sorted(settings)
+        if OmegaConf.select(paper, s) is None
+    ]
+    return gaps
 
 
 def _env_key(env: DictConfig) -> str:

@@ -38,6 +38,7 @@ from cbdpi.study import _number
 RAW_AGREEMENT = 3.0  # best values within 3x of each other: one constant serves every env
 PROBE_AGREEMENT = 2.0  # within 2x in a probe unit: the unit, times the env's fact
 RHO_SPREADS = (1.0, 10.0)  # the best rho per reward spread that keeps rho's probe entry
+RHO_BOUNDS = (4.0, math.inf)  # a derived rho: at least the paper's 4 (4.2), no ceiling
 COST_KNOBS = (
     "critics",
     "replay_buffer.batch_size",
@@ -62,6 +63,7 @@ class Decision:
     why: str
     unit: str | None = None
     bounds: tuple[float, float] | None = None  # a probe entry's floor and ceiling (the searched range)
+    integer: bool = False  # a probe entry of an integer setting (the warm-up): its values rounded to integers
 
 
 @dataclass(frozen=True)
@@ -90,7 +92,7 @@ def evidence(report: dict, facts: dict) -> StudyEvidence:
     if "distributions" not in report:
         raise ConfigError(f"study {report.get('study')!r}: its report lacks the search distributions")
     seeds = list(report["best"]["seeds"].values())
-    pareto = sorted(report.get("pareto") or [report["best"]], key=lambda p: p.get("gflops", 0.0))
+    pareto = sorted(report.get("pareto") or [report["best"]], key=lambda p: p.get("gflops") or 0.0)
     return StudyEvidence(
         env=report["study"].removeprefix("cbdpi_"),
         best=_params(report["best"]["overrides"]),
@@ -106,12 +108,17 @@ def _geometric_mean(values: Sequence[float]) -> float:
     return math.exp(sum(math.log(v) for v in values) / len(values))
 
 
-def _one_digit(value: float) -> float:
-    return float(f"{value:.1g}")
+def _one_digit(value: float, integer: bool) -> float | int:
+    rounded = float(f"{value:.1g}")
+    return int(rounded) if integer else rounded
 
 
 def _positive_numbers(values: Sequence) -> bool:
     return all(isinstance(v, int | float) and not isinstance(v, bool) and v > 0 for v in values)
+
+
+def _integers(values: Sequence) -> bool:
+    return all(isinstance(v, int) and not isinstance(v, bool) for v in values)
 
 
 def _categorical(distribution: dict) -> bool:
@@ -125,10 +132,26 @@ def _range(distribution: dict) -> tuple[float, float]:
     return distribution["attributes"]["low"], distribution["attributes"]["high"]
 
 
+def _same(a, b) -> bool:
+    """Whether two values of a setting are the same choice, however each was read (an override's
+    text, a config's number, JSON)."""
+    return _number(str(a)) == _number(str(b))
+
+
 def _flat_everywhere(setting: str, studies: Sequence[StudyEvidence]) -> list[str] | None:
     """The envs where ``setting`` was swept, if its curve stays within the best trial's seed range
-    on each of them over the whole sweep; None where it was swept nowhere or leaves that range."""
-    swept = [s for s in studies if s.sensitivity.get(setting)]
+    on each of them over the whole sweep; None where it was swept nowhere or leaves that range.
+    A curve counts as a sweep with at least two values besides the best trial's own (one for a
+    setting with two choices): ``cbdpi.study.sensitivity_curves`` always holds that point, and a
+    sweep some of whose values have not finished shows only those that have."""
+    swept = []
+    for s in studies:
+        curve = s.sensitivity.get(setting) or []
+        others = [p for p in curve if not _same(p[0], s.best[setting])]
+        distribution = s.distributions[setting]
+        needed = min(2, len(distribution["attributes"]["choices"]) - 1) if _categorical(distribution) else 2
+        if len(others) >= needed:
+            swept.append(s)
     if not swept:
         return None
     for s in swept:
@@ -138,32 +161,37 @@ def _flat_everywhere(setting: str, studies: Sequence[StudyEvidence]) -> list[str
     return [s.env for s in swept]
 
 
-def _least_costly_choice(setting: str, studies: Sequence[StudyEvidence]):
-    """Of a categorical setting's best choices, the one whose worst loss against each swept env's
-    best (in that env's best-trial seed ranges) is smallest: the choice the curves say costs least."""
-    choices = [s.best[setting] for s in studies]
+def _least_costly_choice(setting: str, candidates: Sequence, studies: Sequence[StudyEvidence]):
+    """Of ``candidates`` (a categorical setting's best choices), the one whose largest loss on a
+    swept env's curve (against the curve's best mean, in that env's best-trial seed ranges) is
+    smallest; a choice missing from a swept env's curve counts as the largest loss there. Ties go
+    to the first in the search space's order of choices."""
+    order = studies[0].distributions[setting]["attributes"]["choices"]
 
     def worst_loss(choice) -> float:
         losses = []
         for s in studies:
-            curve = {str(v): mean for v, mean, *_ in s.sensitivity.get(setting, [])}
-            if str(choice) in curve:
-                width = (s.seed_range[1] - s.seed_range[0]) or 1.0
-                best = max(curve.values())
-                losses.append((best - curve[str(choice)]) / width)
+            curve = s.sensitivity.get(setting) or []
+            if not curve:
+                continue
+            width = (s.seed_range[1] - s.seed_range[0]) or 1.0
+            best = max(mean for _, mean, *_ in curve)
+            means = [mean for v, mean, *_ in curve if _same(v, choice)]
+            losses.append((best - means[0]) / width if means else math.inf)
         return max(losses) if losses else math.inf
 
-    return min(choices, key=worst_loss)
+    rank = {str(c): i for i, c in enumerate(order)}
+    return min(candidates, key=lambda c: (worst_loss(c), rank.get(str(c), len(order))))
 
 
 def _constant(setting: str, studies: Sequence[StudyEvidence]) -> Decision | None:
     values = [s.best[setting] for s in studies]
     listed = ", ".join(f"{s.env} {_short(v)}" for s, v in zip(studies, values, strict=True))
     categorical = _categorical(studies[0].distributions[setting])
-    if categorical and len({str(v) for v in values}) == 1:
+    if categorical and all(_same(v, values[0]) for v in values):
         return Decision(setting, "constant", values[0], f"the same best choice on every env ({listed})")
     if not categorical and _positive_numbers(values) and max(values) / min(values) <= RAW_AGREEMENT:
-        value = _one_digit(_geometric_mean(values))
+        value = _one_digit(_geometric_mean(values), _integers(values))
         return Decision(
             setting,
             "constant",
@@ -174,41 +202,58 @@ def _constant(setting: str, studies: Sequence[StudyEvidence]) -> Decision | None
     if flat is None:
         return None
     why = f"its sensitivity curves stay within the best trial's seed range ({', '.join(flat)}); best values {listed}"
-    if categorical:
-        counts = {str(v): sum(str(w) == str(v) for w in values) for v in values}
-        shared = [v for v in values if counts[str(v)] > 1]
-        value = shared[0] if shared else _least_costly_choice(setting, studies)
+    if categorical:  # the choice most envs share; among equally shared ones, the one the curves say costs least
+        counts = [sum(_same(w, v) for w in values) for v in values]
+        tied = [v for v, c in zip(values, counts, strict=True) if c == max(counts)]
+        value = tied[0] if len({str(v) for v in tied}) == 1 else _least_costly_choice(setting, tied, studies)
         return Decision(setting, "constant", value, why)
     if not _positive_numbers(values):
         return None
-    return Decision(setting, "constant", _one_digit(_geometric_mean(values)), why + "; their geometric mean")
+    value = _one_digit(_geometric_mean(values), _integers(values))
+    return Decision(setting, "constant", value, why + "; their geometric mean")
 
 
 def _probe_derived(setting: str, studies: Sequence[StudyEvidence]) -> Decision | None:
+    """Step 2. The envs whose fact is 0 or unknown (InvertedPendulum-v5's reward spread, an env
+    without a time limit) have no value in the unit and are left out of the comparison, if two
+    envs remain; rho's bounds are its clause's (at least the paper's 4), every other setting's the
+    searched range."""
     for probe_unit in PROBE_UNITS:
-        unit_name, fact = probe_unit.name, probe_unit.fact
-        if probe_unit.setting != setting or not all(s.facts.get(fact) for s in studies):
-            continue  # an env with no such fact (no time limit, no reward spread) gives no unit
-        units = [probe_unit.to_unit(s.best[setting], s.facts[fact]) for s in studies]
+        if probe_unit.setting != setting:
+            continue
+        measured = [s for s in studies if s.facts.get(probe_unit.fact)]
+        if len(measured) < 2:
+            continue
+        units = [probe_unit.to_unit(s.best[setting], s.facts[probe_unit.fact]) for s in measured]
         if not _positive_numbers(units) or max(units) / min(units) > PROBE_AGREEMENT:
             continue
-        listed = ", ".join(f"{s.env} {u:.3g}" for s, u in zip(studies, units, strict=True))
+        listed = ", ".join(f"{s.env} {u:.3g}" for s, u in zip(measured, units, strict=True))
+        bounds = RHO_BOUNDS if setting == "loss.rho" else _range(studies[0].distributions[setting])
         return Decision(
             setting,
             "probe",
             float(f"{_geometric_mean(units):.2g}"),
-            f"{unit_name} within {max(units) / min(units):.3g}x ({listed}); their geometric mean",
-            unit=unit_name,
-            bounds=_range(studies[0].distributions[setting]),
+            f"{probe_unit.name} within {max(units) / min(units):.3g}x ({listed}); their geometric mean",
+            unit=probe_unit.name,
+            bounds=bounds,
+            integer=_integers([s.best[setting] for s in studies]),
         )
     return None
 
 
 def cheapest_within_seed_range(study: StudyEvidence) -> dict:
     """The Pareto point of least compute whose return lies within the best trial's seed range."""
+    from cbdpi.errors import ConfigError
+
     low, high = study.seed_range
     # the best trial is on the front and its mean lies within its seeds' range, so one point qualifies
-    return next(p for p in study.pareto if low <= p["return"] <= high)
+    point = next((p for p in study.pareto if low <= p["return"] <= high), None)
+    if point is None or point["gflops"] is None:
+        raise ConfigError(
+            f"study of {study.env}: the cost knobs need its Pareto front of return against GFLOPs "
+            "(a two-objective study, conf/search/cbdpi.yaml)"
+        )
+    return point
 
 
 def _cost_knob(setting: str, studies: Sequence[StudyEvidence]) -> Decision:
@@ -227,6 +272,8 @@ def _cost_knob(setting: str, studies: Sequence[StudyEvidence]) -> Decision:
 
 
 def _rho_keeps_its_probe_entry(studies: Sequence[StudyEvidence]) -> Decision | None:
+    """rho's clause, on every study (the text names the two studies after Pendulum-v1's: its own
+    best rho is 9.2 spreads, so it cannot change the outcome)."""
     low, high = RHO_SPREADS
     spreads = [(s, s.best["loss.rho"] / s.facts["reward_spread"]) for s in studies if s.facts.get("reward_spread")]
     if any(not low <= r <= high for _, r in spreads):
@@ -238,7 +285,7 @@ def _rho_keeps_its_probe_entry(studies: Sequence[StudyEvidence]) -> Decision | N
         2.5,
         f"best rho per reward spread within {low:g}-{high:g} ({listed}): 2.5 spreads, at least the paper's 4",
         unit="loss.rho / reward spread",
-        bounds=(4.0, math.inf),
+        bounds=RHO_BOUNDS,
     )
 
 
@@ -295,7 +342,7 @@ def write_rule(decisions: Sequence[Decision], studies: Sequence[str], path: str)
             continue
         entry = {"kind": d.kind, "value": d.value}
         if d.kind == "probe":
-            entry |= {"unit": d.unit, "bounds": list(d.bounds)}
+            entry |= {"unit": d.unit, "bounds": list(d.bounds), "integer": d.integer}
         settings[d.setting] = entry | {"why": d.why}
     header = (
         "# The rule for a new env (cbdpi/rule.py reads it), written by docs/rule.md's procedure:\n"
@@ -332,8 +379,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"cbdpi: error: {err}", file=sys.stderr)
         return 2
     if args.write:
+        from pathlib import Path
+
+        from cbdpi.rule import configuration_gaps
+
         write_rule(decisions, args.studies, args.write)
         print(f"cbdpi: wrote {args.write}", file=sys.stderr)
+        for gap in configuration_gaps(Path(args.write)):  # what to edit by hand for the rule to take effect
+            print(f"cbdpi: to do: {gap}", file=sys.stderr)
     else:
         print(json.dumps([asdict(d) for d in decisions]) if args.json else rule_markdown(decisions))
     return 0
