@@ -20,6 +20,15 @@ folders:
   Pendulum-v1/sac_zoo: {label: SAC (zoo), cpu: "AMD EPYC, shared"}
   Pendulum-v1/td3: {label: TD3, cpu: "AMD EPYC, shared"}
   Pendulum-v1/tqc: {label: TQC, cpu: "AMD EPYC, shared"}
+  # the held-out check (conf/experiment/heldout.yaml, heldout_bipedal.yaml), exported as
+  # heldout/<env>/<algo>/<seed> and heldout_bipedal/BipedalWalker-v3/cbdpi_rule/<seed>
+  heldout/Hopper-v5/tqc: {label: TQC, cpu: "AMD EPYC, shared"}
+  heldout/Hopper-v5/sac_zoo: {label: SAC (zoo), cpu: "AMD EPYC, shared"}
+  heldout/Hopper-v5/cbdpi: {label: CBDPI (rule), cpu: "AMD EPYC, shared"}
+  heldout/Swimmer-v5/tqc: {label: TQC, cpu: "AMD EPYC, shared"}
+  heldout/Swimmer-v5/sac_zoo: {label: SAC (zoo), cpu: "AMD EPYC, shared"}
+  heldout/Swimmer-v5/cbdpi: {label: CBDPI (rule), cpu: "AMD EPYC, shared"}
+  heldout_bipedal/BipedalWalker-v3/cbdpi_rule: {label: CBDPI (rule), cpu: "AMD EPYC, shared"}
 
 # The report of these runs (docs/peers.md): per env, the labels whose probability of improvement
 # on every other label is shown (references), and the figures, at most six labels each (the first
