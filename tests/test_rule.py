@@ -79,3 +79,20 @@ def test_python_m_cbdpi_rule_reports_the_facts_and_what_the_configuration_takes(
     assert report["env"] == "Pendulum-v1" and report["facts"]["time_limit"] == 200
     rho = report["settings"]["loss.rho"]
     assert (rho["value"], rho["configured"], rho["in_use"]) == (27.0, 40.0, False)  # the env file's 40 wins
+
+
+# (env file, setting): an env file's own value of a setting the rule gives, kept until the studies
+# complete the rule (docs/rule.md: the files give way to it where the studies show it matches them)
+KEPT_BEFORE_THE_RULE_IS_FIXED = {
+    ("Pendulum-v1", "loss.rho"),  # 40, where the rule gives 27: the env file's runs in docs/results.md
+    ("LunarLanderContinuous-v3", "loss.rho"),  # 4, where the rule gives 17
+    ("MountainCarContinuous-v0", "loss.rho"),  # 4, the rule's value too
+}
+
+
+def test_the_env_files_give_only_what_the_rule_does_not_unless_listed_with_their_reason():
+    given = set()
+    for env_file in ENV_FILES:
+        own = OmegaConf.load(ROOT / "conf" / "env" / f"{env_file}.yaml")
+        given |= {(env_file, setting) for setting in RULED if OmegaConf.select(own, setting) is not None}
+    assert given == KEPT_BEFORE_THE_RULE_IS_FIXED
