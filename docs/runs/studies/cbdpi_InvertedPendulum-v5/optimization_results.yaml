@@ -1,0 +1,102 @@
+name: optuna
+solutions:
+- params:
+    actor.num_candidates: 4096
+    collector.init_random_frames: 500
+    critics: 1
+    loss.actor_lambda: 0.16276973641046413
+    loss.alpha: 0.7145053115516291
+    loss.gamma: 0.99
+    loss.greedy_q: q_a
+    loss.num_greedy_samples: 200
+    loss.num_vae_samples: 25
+    loss.rho: 49.29664291135949
+    optim.actor_lr: 0.000846505558792983
+    optim.critic_lr: 0.0007280889415137256
+    optim.vae_lr: 0.00030183529228769126
+    replay_buffer.batch_size: 64
+    schedule.actor_gradient_steps: 5
+    schedule.critic_gradient_steps: 2
+  values:
+  - 3.4133333333333336
+  - 0.064980992
+- params:
+    actor.num_candidates: 1024
+    collector.init_random_frames: 500
+    critics: 1
+    loss.actor_lambda: 0.020357066932834976
+    loss.alpha: 0.4892420746111199
+    loss.gamma: 0.95
+    loss.greedy_q: min
+    loss.num_greedy_samples: 50
+    loss.num_vae_samples: 10
+    loss.rho: 10.02795120108609
+    optim.actor_lr: 0.00034332557757086495
+    optim.critic_lr: 0.0001567974820747627
+    optim.vae_lr: 0.00040435933727637943
+    replay_buffer.batch_size: 128
+    schedule.actor_gradient_steps: 2
+    schedule.critic_gradient_steps: 5
+  values:
+  - 7.426666666666667
+  - 0.099485696
+- params:
+    actor.num_candidates: 4096
+    collector.init_random_frames: 1000
+    critics: 4
+    loss.actor_lambda: 0.1792469052560383
+    loss.alpha: 0.26388757711707284
+    loss.gamma: 0.99
+    loss.greedy_q: q_a
+    loss.num_greedy_samples: 25
+    loss.num_vae_samples: 5
+    loss.rho: 2.094933525962051
+    optim.actor_lr: 0.002859624532521709
+    optim.critic_lr: 0.002373461619753582
+    optim.vae_lr: 0.002498400224870808
+    replay_buffer.batch_size: 128
+    schedule.actor_gradient_steps: 5
+    schedule.critic_gradient_steps: 10
+  values:
+  - 310.8
+  - 0.2085376
+- params:
+    actor.num_candidates: 4096
+    collector.init_random_frames: 500
+    critics: 4
+    loss.actor_lambda: 0.04052551765723139
+    loss.alpha: 0.3361422591473916
+    loss.gamma: 0.95
+    loss.greedy_q: min
+    loss.num_greedy_samples: 25
+    loss.num_vae_samples: 5
+    loss.rho: 4.520114894989156
+    optim.actor_lr: 4.926472139191286e-05
+    optim.critic_lr: 0.0014192406040315602
+    optim.vae_lr: 0.0028297757650666577
+    replay_buffer.batch_size: 128
+    schedule.actor_gradient_steps: 5
+    schedule.critic_gradient_steps: 10
+  values:
+  - 339.59999999999997
+  - 0.224004096
+- params:
+    loss.rho: 2.520626378291949
+    loss.alpha: 0.20406910494527375
+    loss.actor_lambda: 0.07455687565634442
+    loss.gamma: 0.95
+    loss.greedy_q: q_a
+    optim.critic_lr: 0.0023434151227720262
+    optim.actor_lr: 0.001390802026903003
+    optim.vae_lr: 0.0006602654603466827
+    collector.init_random_frames: 1000
+    critics: 4
+    replay_buffer.batch_size: 64
+    schedule.critic_gradient_steps: 10
+    schedule.actor_gradient_steps: 5
+    loss.num_greedy_samples: 100
+    loss.num_vae_samples: 25
+    actor.num_candidates: 4096
+  values:
+  - 71.65333333333334
+  - 0.160106496
