@@ -307,7 +307,7 @@ def derive_rule(studies: Sequence[StudyEvidence]) -> list[Decision]:
             decision = _constant(setting, studies) or _probe_derived(setting, studies)
         if decision is None:
             listed = ", ".join(f"{s.env} {_short(s.best[setting])}" for s in studies)
-            decision = Decision(setting, "env files", None, f"the envs disagree ({listed}); the paper's value")
+            decision = Decision(setting, "env files", None, f"the envs disagree ({listed}); conf/config.yaml's default")
         decisions.append(decision)
     return decisions
 
