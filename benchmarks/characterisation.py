@@ -20,12 +20,18 @@ that file: ``--heldout-peers`` (TQC and the zoo's SAC, which need no rule) and `
     python benchmarks/characterisation.py --checkout ~/cbdpi-study --runs ~/cbdpi-runs --dry-run
     python benchmarks/characterisation.py --checkout ~/cbdpi-study --runs ~/cbdpi-runs --env LunarLanderContinuous-v3 \
         --heldout-peers ~/cbdpi-heldout
+    pkill -TERM -f benchmarks/characterisation.py   # a stop: the runs in flight save a checkpoint, nothing else starts
+
+Started with ``setsid``, the command and everything it launches share one session: its SIGTERM
+reaches only its own runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
+import signal
 import subprocess
 import sys
 import time
@@ -54,6 +60,18 @@ HELDOUT_NEEDS = {
     "heldout_cbdpi": "conf/experiment/heldout_bipedal.yaml",
 }
 ARGUMENTS_FILE = "sensitivity_arguments.txt"
+STOPPED = 75  # the exit status of a stopped run (train.py's), here of a stopped characterisation
+_stopping = False
+
+
+def _stop(signum, frame) -> None:
+    """SIGTERM: the runs of the step in flight are signalled in turn (each saves a checkpoint and
+    exits 75; joblib's workers, not the Hydra process that waits for them), and no step starts
+    after it. Only the processes of this command's session: another grid on the machine runs on."""
+    global _stopping
+    _stopping = True
+    print("characterisation: stopping: the runs in flight save a checkpoint", file=sys.stderr, flush=True)
+    subprocess.run(["pkill", "-TERM", "-s", str(os.getsid(0)), "-f", "popen_loky_posix"], check=False)
 
 
 def sweep_dir(runs: Path, env: str) -> Path:
@@ -126,7 +144,11 @@ def run_step(command: list[str], checkout: Path, dry_run: bool) -> bool:
     print("  " + shlex.join(command), flush=True)
     if dry_run:
         return True
-    return subprocess.run(command, cwd=checkout, stdin=subprocess.DEVNULL).returncode == 0
+    ok = subprocess.run(command, cwd=checkout, stdin=subprocess.DEVNULL).returncode == 0
+    if _stopping:
+        announce("stopped")
+        sys.exit(STOPPED)
+    return ok
 
 
 def main(argv=None) -> int:
@@ -147,6 +169,7 @@ def main(argv=None) -> int:
         if (path := getattr(args, stage)) is not None
     }
     runs = args.runs.expanduser().resolve()
+    signal.signal(signal.SIGTERM, _stop)
     for env in args.env or list(TUNING_ENVS):
         announce(f"study {env}")
         if not run_step(study_command(checkout, runs, env), checkout, args.dry_run):

@@ -2,7 +2,10 @@
 from wherever the runs stand, without running any (--dry-run)."""
 
 import shlex
+import signal
 import subprocess
+import sys
+import time
 
 import pytest
 
@@ -100,3 +103,27 @@ def test_the_follow_ups_are_asked_once_with_an_envs_own_sweeps_and_none_twice(tm
         "hydra.sweep.dir=/s/a",
     ]
     assert characterisation.followup_arguments(tmp_path, "InvertedPendulum-v5") == lines  # written once, read back
+
+
+def test_sigterm_ends_the_step_in_flight_and_starts_no_other(tmp_path):
+    # a stand-in checkout whose "python" logs each step it is given and takes 3 s over it
+    checkout = tmp_path / "checkout"
+    (checkout / ".venv" / "bin").mkdir(parents=True)
+    (checkout / "train.py").write_text("")
+    steps = tmp_path / "steps.log"
+    python = checkout / ".venv" / "bin" / "python"
+    python.write_text(f'#!/bin/sh\necho "$@" >> {steps}\nsleep 3\n')
+    python.chmod(0o755)
+    command = [sys.executable, str(ROOT / "benchmarks" / "characterisation.py"), "--checkout", str(checkout)]
+    # a session of its own, as `setsid` gives it: its SIGTERM signals that session's runs only
+    driver = subprocess.Popen(
+        [*command, "--runs", str(tmp_path / "runs")], start_new_session=True, stderr=subprocess.PIPE, text=True
+    )
+    while not steps.is_file():
+        time.sleep(0.05)
+    driver.send_signal(signal.SIGTERM)
+    _, err = driver.communicate(timeout=60)
+    assert driver.returncode == 75, err
+    assert "stopping: the runs in flight save a checkpoint" in err
+    (step,) = steps.read_text().splitlines()  # the Pendulum-v1 study only: no follow-up, no other env
+    assert "+search=cbdpi_Pendulum-v1" in step
