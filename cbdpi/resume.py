@@ -91,11 +91,12 @@ def resume_config(cfg: Mapping, run_dir: str, overrides: list[str]):
     return resumed
 
 
-def _flatten(node, prefix: str = "") -> dict:
+def flatten(node, prefix: str = "") -> dict:
+    """A nested configuration (plain containers) as ``{"loss.rho": value, ...}``."""
     if isinstance(node, dict):
         flat = {}
         for key, value in node.items():
-            flat.update(_flatten(value, f"{prefix}{key}."))
+            flat.update(flatten(value, f"{prefix}{key}."))
         return flat
     return {prefix[:-1]: node}
 
@@ -104,8 +105,8 @@ def config_differences(saved: Mapping, cfg: Mapping) -> list[str]:
     """The settings where ``cfg`` differs from a run's ``saved`` configuration, as
     ``setting=<asked> (run: <saved>)``, leaving out the ``ADJUSTABLE`` ones and settings the saved
     run's version of cbdpi did not have."""
-    old = _flatten(OmegaConf.to_container(saved, resolve=True))
-    new = _flatten(OmegaConf.to_container(cfg, resolve=True))
+    old = flatten(OmegaConf.to_container(saved, resolve=True))
+    new = flatten(OmegaConf.to_container(cfg, resolve=True))
     differences = []
     for key in sorted(old.keys() & new.keys()):
         if old[key] == new[key] or setting_role(key) == Role.ADJUSTABLE:

@@ -50,21 +50,14 @@ class ProbeUnit:
     from_unit: Callable[[float, float], float]
 
 
+def _proportional(name: str, setting: str, fact: str) -> ProbeUnit:
+    """A unit in which the setting is a multiple of the env's fact."""
+    return ProbeUnit(name, setting, fact, lambda v, f: v / f, lambda u, f: _significant(u * f))
+
+
 PROBE_UNITS = (
-    ProbeUnit(
-        "loss.rho / reward spread",
-        "loss.rho",
-        "reward_spread",
-        lambda v, f: v / f,
-        lambda u, f: _significant(u * f),
-    ),
-    ProbeUnit(
-        "warm-up / median random episode",
-        "collector.init_random_frames",
-        "episode_length_median",
-        lambda v, f: v / f,
-        lambda u, f: _significant(u * f),
-    ),
+    _proportional("loss.rho / reward spread", "loss.rho", "reward_spread"),
+    _proportional("warm-up / median random episode", "collector.init_random_frames", "episode_length_median"),
     ProbeUnit(  # rounded as a horizon in steps: gamma's own 2 digits would allow only 0.95-0.99's five values
         "horizon 1/(1-gamma) / time limit",
         "loss.gamma",
@@ -129,19 +122,13 @@ def configuration_gaps(rule_file: Path = RULE_FILE) -> list[str]:
     """What ``conf/config.yaml`` and ``conf/experiment/paper.yaml`` lack for the rule of
     ``rule_file``: a setting of the rule that config.yaml does not defer to it, a ``${rule:...}``
     the rule does not give, a setting of the rule the paper's settings do not put back."""
+    from cbdpi.resume import flatten
+
     settings = set(OmegaConf.load(rule_file).settings)
     conf = RULE_FILE.parent
-    config = OmegaConf.to_container(OmegaConf.load(conf / "config.yaml"))
+    config = flatten(OmegaConf.to_container(OmegaConf.load(conf / "config.yaml")))
     paper = OmegaConf.load(conf / "experiment" / "paper.yaml")
-
-    def flat(node: dict, prefix: str = ""):
-        for key, value in node.items():
-            if isinstance(value, dict):
-                yield from flat(value, f"{prefix}{key}.")
-            else:
-                yield f"{prefix}{key}", value
-
-    deferring = {k for k, v in flat(config) if isinstance(v, str) and v.startswith("${rule:")}
+    deferring = {k for k, v in config.items() if isinstance(v, str) and v.startswith("${rule:")}
     gaps = [f"conf/config.yaml: {s} is not ${{rule:{s}}}" for s in sorted(settings - deferring)]
     gaps += [
         f"conf/config.yaml: ${{rule:{s}}}, which conf/rule.yaml does not give" for s in sorted(deferring - settings)

@@ -33,7 +33,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 from cbdpi.rule import PROBE_UNITS
-from cbdpi.study import _number
+from cbdpi.study import _number, _short, positive_numbers
 
 RAW_AGREEMENT = 3.0  # best values within 3x of each other: one constant serves every env
 PROBE_AGREEMENT = 2.0  # within 2x in a probe unit: the unit, times the env's fact
@@ -113,10 +113,6 @@ def _one_digit(value: float, integer: bool) -> float | int:
     return int(rounded) if integer else rounded
 
 
-def _positive_numbers(values: Sequence) -> bool:
-    return all(isinstance(v, int | float) and not isinstance(v, bool) and v > 0 for v in values)
-
-
 def _integers(values: Sequence) -> bool:
     return all(isinstance(v, int) and not isinstance(v, bool) for v in values)
 
@@ -186,11 +182,11 @@ def _least_costly_choice(setting: str, candidates: Sequence, studies: Sequence[S
 
 def _constant(setting: str, studies: Sequence[StudyEvidence]) -> Decision | None:
     values = [s.best[setting] for s in studies]
-    listed = ", ".join(f"{s.env} {_short(v)}" for s, v in zip(studies, values, strict=True))
+    listed = ", ".join(f"{s.env} {_short(str(v))}" for s, v in zip(studies, values, strict=True))
     categorical = _categorical(studies[0].distributions[setting])
     if categorical and all(_same(v, values[0]) for v in values):
         return Decision(setting, "constant", values[0], f"the same best choice on every env ({listed})")
-    if not categorical and _positive_numbers(values) and max(values) / min(values) <= RAW_AGREEMENT:
+    if not categorical and positive_numbers(values) and max(values) / min(values) <= RAW_AGREEMENT:
         value = _one_digit(_geometric_mean(values), _integers(values))
         return Decision(
             setting,
@@ -207,7 +203,7 @@ def _constant(setting: str, studies: Sequence[StudyEvidence]) -> Decision | None
         tied = [v for v, c in zip(values, counts, strict=True) if c == max(counts)]
         value = tied[0] if len({str(v) for v in tied}) == 1 else _least_costly_choice(setting, tied, studies)
         return Decision(setting, "constant", value, why)
-    if not _positive_numbers(values):
+    if not positive_numbers(values):
         return None
     value = _one_digit(_geometric_mean(values), _integers(values))
     return Decision(setting, "constant", value, why + "; their geometric mean")
@@ -225,7 +221,7 @@ def _probe_derived(setting: str, studies: Sequence[StudyEvidence]) -> Decision |
         if len(measured) < 2:
             continue
         units = [probe_unit.to_unit(s.best[setting], s.facts[probe_unit.fact]) for s in measured]
-        if not _positive_numbers(units) or max(units) / min(units) > PROBE_AGREEMENT:
+        if not positive_numbers(units) or max(units) / min(units) > PROBE_AGREEMENT:
             continue
         listed = ", ".join(f"{s.env} {u:.3g}" for s, u in zip(measured, units, strict=True))
         bounds = RHO_BOUNDS if setting == "loss.rho" else _range(studies[0].distributions[setting])
@@ -260,7 +256,7 @@ def _cost_knob(setting: str, studies: Sequence[StudyEvidence]) -> Decision:
     picks = [(s, cheapest_within_seed_range(s)) for s in studies]
     values = [p["params"][setting] for _, p in picks]
     listed = ", ".join(
-        f"{s.env} {_short(v)} ({p['gflops']:.3g} GFLOPs, return {p['return']:.4g})"
+        f"{s.env} {_short(str(v))} ({p['gflops']:.3g} GFLOPs, return {p['return']:.4g})"
         for (s, p), v in zip(picks, values, strict=True)
     )
     return Decision(
@@ -306,14 +302,10 @@ def derive_rule(studies: Sequence[StudyEvidence]) -> list[Decision]:
         if decision is None:
             decision = _constant(setting, studies) or _probe_derived(setting, studies)
         if decision is None:
-            listed = ", ".join(f"{s.env} {_short(s.best[setting])}" for s in studies)
+            listed = ", ".join(f"{s.env} {_short(str(s.best[setting]))}" for s in studies)
             decision = Decision(setting, "env files", None, f"the envs disagree ({listed}); conf/config.yaml's default")
         decisions.append(decision)
     return decisions
-
-
-def _short(value) -> str:
-    return f"{value:.3g}" if isinstance(value, float) else str(value)
 
 
 def rule_markdown(decisions: Sequence[Decision]) -> str:
@@ -321,11 +313,11 @@ def rule_markdown(decisions: Sequence[Decision]) -> str:
     lines = ["| setting | the rule takes | value | from |", "|---|---|---|---|"]
     for d in decisions:
         if d.kind == "probe":
-            value = f"{_short(d.value)} x the fact ({d.unit})"
+            value = f"{_short(str(d.value))} x the fact ({d.unit})"
         elif d.value is None:
             value = "–"
         else:
-            value = _short(d.value)
+            value = _short(str(d.value))
         lines.append(f"| `{d.setting}` | {d.kind} | {value} | {d.why} |")
     return "\n".join(lines)
 

@@ -518,12 +518,17 @@ def study_markdown(report: dict) -> str:
     return "\n".join(lines)
 
 
+def positive_numbers(values: Sequence) -> bool:
+    """Whether every value is a number above 0 (not a bool): one whose ratios to the others mean something."""
+    return all(isinstance(v, int | float) and not isinstance(v, bool) and v > 0 for v in values)
+
+
 def _agreement(values: list) -> str:
     """How far apart the studies' best values of one setting are: ``same``, ``N x`` (the largest
     over the smallest, for positive numbers) or ``differ``."""
     if len(set(map(str, values))) == 1:
         return "same"
-    if all(isinstance(v, int | float) and not isinstance(v, bool) and v > 0 for v in values):
+    if positive_numbers(values):
         return f"{max(values) / min(values):.3g} x"  # 3 digits: gamma's 0.95 and 0.99 are 1.04 x, not 1.0
     return "differ"
 
