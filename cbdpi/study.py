@@ -175,21 +175,14 @@ def export_study(study, sweep_dir: str, out_dir: str) -> str:
     small files; the path of study.json."""
     from pathlib import Path
 
-    from optuna.distributions import distribution_to_json
-    from optuna.trial import TrialState
-
     from cbdpi.export import export_results
 
     report = full_report(study, sweep_dir)
-    distributions = {}
-    for t in study.get_trials(deepcopy=False):
-        if t.state == TrialState.COMPLETE:
-            distributions.update({k: distribution_to_json(d) for k, d in t.distributions.items()})
     os.makedirs(out_dir, exist_ok=True)
     export_results(Path(sweep_dir), Path(out_dir))
     path = os.path.join(out_dir, EXPORT_FILE)
     with open(path, "w") as f:
-        json.dump({**report, "distributions": distributions}, f, indent=1)
+        json.dump(report, f, indent=1)
     return path
 
 
@@ -581,12 +574,22 @@ def _env_facts(reports: Sequence[dict]) -> dict[str, dict]:
 
 
 def full_report(study, sweep_dir: str) -> dict:
-    """``study_report`` with the sensitivity curves and the best trial's fresh seeds: what an
-    export saves and what the figure and the tables draw."""
+    """``study_report`` with the sensitivity curves, the best trial's fresh seeds and each setting's
+    search distribution (Optuna's JSON): what an export saves, what the figure and the tables draw
+    and what the rule's procedure (``cbdpi.rule_derivation``) reads, of a sweep directory or an
+    export alike."""
+    from optuna.distributions import distribution_to_json
+    from optuna.trial import TrialState
+
+    distributions = {}
+    for t in study.get_trials(deepcopy=False):
+        if t.state == TrialState.COMPLETE:
+            distributions.update({k: distribution_to_json(d) for k, d in t.distributions.items()})
     return {
         **study_report(study, sweep_dir),
         "sensitivity": sensitivity_curves(study, sweep_dir),
         "fresh_seeds": fresh_seed_results(study, sweep_dir),
+        "distributions": distributions,  # each setting's search space: what a restore and the rule's procedure read
     }
 
 

@@ -363,6 +363,9 @@ def test_one_command_writes_every_studys_tables_and_figure_and_the_transfer_tabl
     doc = tmp_path / "docs" / "studies.md"
     doc.parent.mkdir()
     assert study.main([str(pendulum), "--document", str(doc), "--transfer", str(car)]) == 0
+    # a sweep directory serves as well as an export: its report carries the search distributions too
+    assert study.full_report(stored, str(path))["distributions"] == saved["distributions"]
+    assert study.main([str(path), "--document", str(doc), "--transfer", str(car)]) == 0
     text = doc.read_text()
     assert text.count("\n## ") == 4  # two studies, the transfer table and the rule's decisions
     assert "## Pendulum-v1" in text and "## MountainCarContinuous-v0" in text and "## What transfers" in text
