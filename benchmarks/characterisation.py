@@ -53,7 +53,7 @@ TUNING_ENVS: dict[str, tuple[str, ...]] = {
 EXTRA_SENSITIVITY: dict[str, tuple[str, ...]] = {"InvertedPendulum-v5": ("loss.rho",)}
 FRESH_SEEDS = "3,4,5,6,7"
 SENSITIVITY_TOP = 2
-PARALLEL = ("hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
+JOBS_AT_ONCE = "hydra.launcher.n_jobs=2"
 HELDOUT_ALGOS = {"heldout_peers": "tqc,sac_zoo", "heldout_cbdpi": "cbdpi"}
 HELDOUT_NEEDS = {
     "heldout_peers": "conf/experiment/heldout.yaml",
@@ -78,10 +78,18 @@ def sweep_dir(runs: Path, env: str) -> Path:
     return runs / f"search_cbdpi_{env}"
 
 
+def launcher(checkout: Path) -> str:
+    """``parallel`` (a stop loses nothing, docs/running.md), or Hydra's joblib in a checkout older
+    than it (a stop can cost one of two runs its minutes since its last checkpoint)."""
+    has_parallel = (checkout / "conf" / "hydra" / "launcher" / "parallel.yaml").is_file()
+    return "hydra/launcher=parallel" if has_parallel else "hydra/launcher=joblib"
+
+
 def train_command(checkout: Path, arguments: list[str]) -> list[str]:
     """The pinned checkout's ``train.py -m``, two runs at a time, at a lower priority than
     interactive work on the same machine."""
-    return ["nice", "-n", "5", str(checkout / ".venv" / "bin" / "python"), "train.py", "-m", *arguments, *PARALLEL]
+    python = str(checkout / ".venv" / "bin" / "python")
+    return ["nice", "-n", "5", python, "train.py", "-m", *arguments, launcher(checkout), JOBS_AT_ONCE]
 
 
 def study_command(checkout: Path, runs: Path, env: str) -> list[str]:

@@ -15,6 +15,21 @@ EXIT_STOPPED = 75
 # Exit status of a run whose checkpoint the disk refused (full, a file-size limit): EX_IOERR of
 # sysexits.h. The checkpoints written before are intact; resume once there is room.
 EXIT_WRITE_FAILED = 74
+# The first signal to stop this process received, run or not: a worker process that runs one job
+# after another (hydra/launcher=parallel) starts none after it.
+_received: int | None = None
+
+
+def stop_received() -> int | None:
+    """The signal number of the first stop this process was asked for, or None."""
+    return _received
+
+
+def record_stop(signum, frame=None) -> None:
+    """A signal handler that only records the stop (a worker between two jobs)."""
+    global _received
+    if _received is None:
+        _received = signum
 
 
 class StopRequest:
@@ -33,6 +48,7 @@ class StopRequest:
         if self.signal is not None:
             raise KeyboardInterrupt
         self.signal = signum
+        record_stop(signum)
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():  # signals reach the main thread only

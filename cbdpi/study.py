@@ -19,7 +19,7 @@ values and the study's seeds, every other setting at the best trial's value, in
 arguments, ``--sensitivity-top K`` those of the K settings that explain the most of the return;
 ``--figure`` draws each curve found):
 
-    python train.py -m hydra/launcher=joblib hydra.launcher.n_jobs=2 \
+    python train.py -m hydra/launcher=parallel hydra.launcher.n_jobs=2 \
         $(python -m cbdpi.study multirun/search_cbdpi_Pendulum-v1 --sensitivity critics=1,2,4)
 
 ``--export`` writes ``study.json`` (the report, with each setting's search distribution) and

@@ -30,11 +30,17 @@ def test_every_tuning_env_is_studied_in_order_with_its_own_budget(tmp_path, caps
         "LunarLanderContinuous-v3",
     ]  # no follow-up before a study ends
     assert all(f"hydra.sweep.dir={tmp_path}/search_cbdpi_{env}" in c for env, c in zip(envs, commands))
-    assert all(c[-2:] == ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"] for c in commands)
+    assert all(c[-2:] == ["hydra/launcher=parallel", "hydra.launcher.n_jobs=2"] for c in commands)
     assert "collector.total_frames=7500" in commands[2]
     assert not any(a.startswith("collector.total_frames") for a in commands[0] + commands[1])
     for env in envs:
         assert (ROOT / "conf" / "search" / f"cbdpi_{env}.yaml").is_file()  # a study the pinned checkout can run
+
+
+def test_a_checkout_older_than_the_parallel_launcher_runs_hydras_joblib(tmp_path):
+    characterisation = load_benchmark("characterisation")
+    assert characterisation.launcher(ROOT) == "hydra/launcher=parallel"
+    assert characterisation.launcher(tmp_path) == "hydra/launcher=joblib"  # it has no conf/hydra/launcher/parallel.yaml
 
 
 def test_written_follow_ups_run_after_their_study_as_written(tmp_path, capsys):

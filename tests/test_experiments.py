@@ -3,6 +3,8 @@ grids of conf/experiment/."""
 
 import itertools
 import json
+import os
+import re
 import signal
 import subprocess
 import time
@@ -12,7 +14,7 @@ import pytest
 import yaml
 from omegaconf import OmegaConf
 
-from cbdpi.checkpoint_layout import latest_checkpoint
+from cbdpi.checkpoint_layout import checkpoint_frames, latest_checkpoint
 from cbdpi.config import validate_config
 from conftest import ROOT, TINY, compose_config, run_train, train_command, train_env
 
@@ -127,6 +129,66 @@ def test_a_stopped_multirun_continues_where_it_stopped_and_equals_an_uninterrupt
         starts = (b / "train.log").read_text().count(" - starting ")
         assert starts == 1, (algo, seed)  # trained once: the second launch of cbdpi/1 resumed it
     assert (second / "train.log").read_text().count(" - resuming ") == 1
+
+
+# 3 seeds, 2 at a time: the third is not started when the first two stop
+PARALLEL_GRID = [
+    "-m",
+    "seed=0,1,2",
+    "resume=auto",
+    "env=Pendulum-v1",
+    *TINY,
+    "threads=1",
+    "collector.total_frames=200",
+    "hydra/launcher=parallel",
+    "hydra.launcher.n_jobs=2",
+    "hydra.sweep.subdir=${seed}",
+]
+
+
+def _loky_workers(pid: int) -> list[int]:
+    children = " ".join(p.read_text() for p in Path(f"/proc/{pid}/task").glob("*/children")).split()
+    return [int(c) for c in children if b"popen_loky_posix" in Path(f"/proc/{c}/cmdline").read_bytes()]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signalled", ["the multirun", "its workers"])
+def test_a_stopped_parallel_multirun_saves_every_run_in_flight_and_starts_no_other(tmp_path, signalled):
+    sweep = tmp_path / "sweep"
+    process = subprocess.Popen(
+        train_command(*PARALLEL_GRID, f"hydra.sweep.dir={sweep}"),
+        cwd=tmp_path,
+        env=train_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    deadline = time.monotonic() + 300
+    while not all(latest_checkpoint(str(sweep / seed)) for seed in ("0", "1")):  # both midway
+        assert process.poll() is None, process.stderr.read().decode()[-3000:]
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    if signalled == "the multirun":  # kill, a scheduler: the Hydra process passes it on
+        process.send_signal(signal.SIGTERM)
+    else:  # a driver that signals the runs themselves (benchmarks/characterisation.py)
+        for worker in _loky_workers(process.pid):
+            os.kill(worker, signal.SIGTERM)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 75, stderr.decode()[-2000:]
+    for seed in ("0", "1"):  # each saved where it stopped: nothing lost
+        log = (sweep / seed / "train.log").read_text()
+        stop = re.search(r"stopped by SIGTERM at frame (\d+) with a checkpoint", log)
+        assert stop, log[-2000:]
+        assert checkpoint_frames(str(sweep / seed)) == int(stop.group(1)) < 200
+    assert not (sweep / "2").exists()
+    if signalled != "the multirun":
+        return  # continuing is the same either way
+
+    result = run_train([*PARALLEL_GRID, f"hydra.sweep.dir={sweep}"], tmp_path, timeout=600)  # the same command
+    assert result.returncode == 0, result.stderr[-3000:]
+    for seed in ("0", "1", "2"):
+        log = (sweep / seed / "train.log").read_text()
+        assert log.count(" - starting ") == 1 and log.count(" - resuming ") == (seed != "2"), seed
+        assert json.loads((sweep / seed / "summary.json").read_text())["frames"] == 200
 
 
 @pytest.mark.slow

@@ -54,10 +54,10 @@ def test_submitit_local_runs_each_job_of_a_sweep(tmp_path):
     assert (sweep / ".submitit").is_dir()  # really ran through submitit
 
 
-def test_joblib_launcher_and_wandb_groups_a_sweep(tmp_path):
+def test_the_parallel_launcher_runs_a_sweep_and_wandb_groups_it(tmp_path):
     sweep = tmp_path / "sweep"
     result = run_train(
-        ["-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "env=Pendulum-v1", *TINY, "seed=0,1"]
+        ["-m", "hydra/launcher=parallel", "hydra.launcher.n_jobs=2", "env=Pendulum-v1", *TINY, "seed=0,1"]
         + ["logger.backend=wandb", f"hydra.sweep.dir={sweep}"],
         tmp_path,
     )

@@ -3,7 +3,7 @@
 # (cbdpi/rule.py at the commit the rule was fixed at, docs/rule.md) against TQC and SAC with
 # rl-baselines3-zoo's settings for these envs (conf/algo_env/), 5 seeds to 50k env steps, 10
 # evaluation episodes every 5k. From a checkout pinned at the rule's commit:
-#   python train.py -m +experiment=heldout hydra/launcher=joblib hydra.launcher.n_jobs=2
+#   python train.py -m +experiment=heldout hydra/launcher=parallel hydra.launcher.n_jobs=2
 # The peers need no rule: hydra.sweeper.params.algo=tqc,sac_zoo runs them alone.
 resume: auto           # each job: start, continue from its checkpoint, or skip a finished run
 threads: 1             # jobs share the cores (one thread each)

@@ -4,7 +4,7 @@
 # of docs/results.md (TQC, SAC with the zoo's settings, CrossQ, TD3: 5 seeds each, the same
 # evaluation). The env file gives no CBDPI settings, so conf/config.yaml's (the rule's where it
 # gives one) apply. From a checkout pinned at the rule's commit (docs/rule.md):
-#   python train.py -m +experiment=heldout_bipedal hydra/launcher=joblib hydra.launcher.n_jobs=2
+#   python train.py -m +experiment=heldout_bipedal hydra/launcher=parallel hydra.launcher.n_jobs=2
 defaults:
   - override /env: BipedalWalker-v3
 resume: auto           # each job: start, continue from its checkpoint, or skip a finished run

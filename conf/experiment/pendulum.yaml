@@ -1,6 +1,6 @@
 # @package _global_
 # CBDPI against the paper's SAC on Pendulum-v1 (the env file's CPU-sized CBDPI), 3 seeds each:
-#   python train.py -m +experiment=pendulum hydra/launcher=joblib hydra.launcher.n_jobs=2
+#   python train.py -m +experiment=pendulum hydra/launcher=parallel hydra.launcher.n_jobs=2
 # The same command after a stop runs only what is missing (resume=auto); docs/running.md.
 defaults:
   - override /env: Pendulum-v1

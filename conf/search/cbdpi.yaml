@@ -4,7 +4,7 @@
 # curve (summary.json's "objective": it rewards learning early as well as well) and the GFLOPs
 # one env step of training costs (cbdpi.cost), so the study holds a Pareto front of return against
 # compute. hydra.sweeper.direction=maximize makes it a single-objective study.
-#   python train.py -m +search=cbdpi env=Pendulum-v1 hydra/launcher=joblib hydra.launcher.n_jobs=2
+#   python train.py -m +search=cbdpi env=Pendulum-v1 hydra/launcher=parallel hydra.launcher.n_jobs=2
 # The search space: the settings the paper leaves open or does not tune (docs/algorithm.md's
 # choices) and the cost knobs (critics, batch, gradient steps, greedy, VAE and acting samples).
 # A budget per env: conf/search/cbdpi_<env>.yaml. The study lives in <sweep dir>/optuna.db; the same
