@@ -22,6 +22,7 @@ import logging
 import os
 import signal
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -97,8 +98,9 @@ class _ParentStop:
                     pass
 
     def __enter__(self):
-        for sig in StopRequest.SIGNALS:
-            self._previous[sig] = signal.signal(sig, self)
+        if threading.current_thread() is threading.main_thread():  # signals reach the main thread only
+            for sig in StopRequest.SIGNALS:
+                self._previous[sig] = signal.signal(sig, self)
         return self
 
     def __exit__(self, *exc):
