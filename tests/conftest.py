@@ -2,6 +2,7 @@ import importlib.util
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -108,6 +109,23 @@ def run_train(args, cwd, timeout=300, **extra_env) -> subprocess.CompletedProces
     return subprocess.run(
         train_command(*args), cwd=cwd, env=train_env(**extra_env), capture_output=True, text=True, timeout=timeout
     )
+
+
+def start_train(args, cwd) -> subprocess.Popen:
+    """``python train.py *args`` started in ``cwd``, its stderr kept for the failure message."""
+    return subprocess.Popen(
+        train_command(*args), cwd=cwd, env=train_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
+
+
+def wait_until(process: subprocess.Popen, ready, timeout: float = 300) -> None:
+    """Poll ``ready()`` until it holds, failing with the process's stderr if it ends first and at
+    ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    while not ready():
+        assert process.poll() is None, process.stderr.read().decode()[-3000:]
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
 
 
 class ReachTargetEnv(EnvBase):

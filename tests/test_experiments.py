@@ -6,8 +6,6 @@ import json
 import os
 import re
 import signal
-import subprocess
-import time
 from pathlib import Path
 
 import pytest
@@ -16,7 +14,7 @@ from omegaconf import OmegaConf
 
 from cbdpi.checkpoint_layout import checkpoint_frames, latest_checkpoint
 from cbdpi.config import validate_config
-from conftest import ROOT, TINY, compose_config, run_train, train_command, train_env
+from conftest import ROOT, TINY, compose_config, run_train, start_train, wait_until
 
 # the grids (an experiment file with a sweep); +experiment=paper is settings only (tests/test_rule.py)
 EXPERIMENTS = sorted(
@@ -98,19 +96,9 @@ def test_a_stopped_multirun_continues_where_it_stopped_and_equals_an_uninterrupt
     configs = [OmegaConf.load(path) for path in sorted(straight.glob("*/*/config.yaml"))]
     assert sorted((c.algo, c.seed) for c in configs) == sorted(JOBS)
 
-    process = subprocess.Popen(
-        train_command(*GRID, f"hydra.sweep.dir={stopped}"),
-        cwd=tmp_path,
-        env=train_env(),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
-    deadline = time.monotonic() + 300
     second = stopped / "cbdpi" / "1"
-    while latest_checkpoint(str(second)) is None:  # the second job is midway: stop the sweep
-        assert process.poll() is None, process.stderr.read().decode()[-3000:]
-        assert time.monotonic() < deadline
-        time.sleep(0.02)
+    process = start_train([*GRID, f"hydra.sweep.dir={stopped}"], tmp_path)
+    wait_until(process, lambda: latest_checkpoint(str(second)) is not None)  # the second job is midway: stop the sweep
     process.send_signal(signal.SIGTERM)
     _, stderr = process.communicate(timeout=120)
     assert process.returncode == 75, stderr[-2000:]  # stopped with a checkpoint
@@ -155,18 +143,8 @@ def _loky_workers(pid: int) -> list[int]:
 @pytest.mark.parametrize("signalled", ["the multirun", "its workers"])
 def test_a_stopped_parallel_multirun_saves_every_run_in_flight_and_starts_no_other(tmp_path, signalled):
     sweep = tmp_path / "sweep"
-    process = subprocess.Popen(
-        train_command(*PARALLEL_GRID, f"hydra.sweep.dir={sweep}"),
-        cwd=tmp_path,
-        env=train_env(),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
-    deadline = time.monotonic() + 300
-    while not all(latest_checkpoint(str(sweep / seed)) for seed in ("0", "1")):  # both midway
-        assert process.poll() is None, process.stderr.read().decode()[-3000:]
-        assert time.monotonic() < deadline
-        time.sleep(0.02)
+    process = start_train([*PARALLEL_GRID, f"hydra.sweep.dir={sweep}"], tmp_path)
+    wait_until(process, lambda: all(latest_checkpoint(str(sweep / seed)) for seed in ("0", "1")))  # both midway
     if signalled == "the multirun":  # kill, a scheduler: the Hydra process passes it on
         process.send_signal(signal.SIGTERM)
     else:  # a driver that signals the runs themselves (benchmarks/characterisation.py)
@@ -247,18 +225,10 @@ def _trials(db: Path) -> list:
 @pytest.mark.slow
 def test_a_stopped_study_continues_without_losing_or_repeating_a_trial(tmp_path):
     sweep = tmp_path / "study"
-    process = subprocess.Popen(
-        train_command(*SEARCH, "hydra.sweeper.n_trials=2", f"hydra.sweep.dir={sweep}"),
-        cwd=tmp_path,
-        env=train_env(),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
-    deadline = time.monotonic() + 300
-    while not any(latest_checkpoint(str(d)) for d in sweep.glob("trial_*/seed_*")):  # the first trial is midway
-        assert process.poll() is None, process.stderr.read().decode()[-3000:]
-        assert time.monotonic() < deadline
-        time.sleep(0.02)
+    process = start_train([*SEARCH, "hydra.sweeper.n_trials=2", f"hydra.sweep.dir={sweep}"], tmp_path)
+    wait_until(
+        process, lambda: any(latest_checkpoint(str(d)) for d in sweep.glob("trial_*/seed_*"))
+    )  # the first trial is midway
     process.kill()  # the sweeper too: its trial stays RUNNING in the study
     process.communicate(timeout=60)
     (stopped,) = [t for t in _trials(sweep / "optuna.db") if t.state.name == "RUNNING"]

@@ -3,8 +3,6 @@
 import json
 import os
 import signal
-import subprocess
-import time
 from pathlib import Path
 
 import pytest
@@ -17,7 +15,7 @@ from cbdpi.env_state import EpisodeReplay
 from cbdpi.log_files import rewind_csv_logs
 from cbdpi.process import EXIT_STOPPED
 from cbdpi.run import train
-from conftest import compose_config, run_train, train_command, train_env
+from conftest import compose_config, run_train, start_train, wait_until
 
 pytestmark = pytest.mark.slow  # full runs, killed and resumed
 
@@ -95,18 +93,9 @@ def test_same_seed_same_logs_and_parameters(straight_run, tmp_path):
 @pytest.mark.parametrize("stop_signal", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
 def test_stop_then_resume_equals_straight_run(straight_run, tmp_path, stop_signal):
     run_dir = tmp_path / "killed"
-    process = subprocess.Popen(
-        train_command(*SMALL, f"hydra.run.dir={run_dir}"),
-        cwd=tmp_path,
-        env=train_env(),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
-    deadline = time.monotonic() + 240
-    while latest_checkpoint(str(run_dir)) is None:  # wait for the first checkpoint, then kill -9
-        assert process.poll() is None, process.stderr.read().decode()[-3000:]
-        assert time.monotonic() < deadline
-        time.sleep(0.02)
+    process = start_train([*SMALL, f"hydra.run.dir={run_dir}"], tmp_path)
+    # wait for the first checkpoint, then stop it
+    wait_until(process, lambda: latest_checkpoint(str(run_dir)) is not None, timeout=240)
     process.send_signal(stop_signal)
     _, stderr = process.communicate(timeout=120)
     killed_at = int(Path(latest_checkpoint(str(run_dir))).name)
