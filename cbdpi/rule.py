@@ -74,6 +74,7 @@ class Derived:
     """One setting the rule gives: its value from the probe's facts, and why."""
 
     setting: str
+    kind: str  # probe | constant | cost (conf/rule.yaml)
     reads: tuple[str, ...]  # the probe's facts it depends on (cbdpi.probe.probe_env's keys)
     value: Callable[[dict], float | int | str]
     why: str
@@ -108,9 +109,9 @@ def load_rule(path: Path = RULE_FILE) -> tuple[Derived, ...]:
             unit = UNITS[entry["unit"]]
             bounds = entry.get("bounds") or (-math.inf, math.inf)
             value = _probe_value(setting, unit, entry["value"], bounds, bool(entry.get("integer")))
-            rule.append(Derived(setting, (unit.fact,), value, why))
+            rule.append(Derived(setting, "probe", (unit.fact,), value, why))
         else:  # a constant or a cost knob: the same value on every env
-            rule.append(Derived(setting, (), lambda facts, v=entry["value"]: v, why))
+            rule.append(Derived(setting, entry["kind"], (), lambda facts, v=entry["value"]: v, why))
     return tuple(rule)
 
 
@@ -118,14 +119,14 @@ RULE: tuple[Derived, ...] = load_rule()
 RULED = {d.setting: d for d in RULE}
 
 
-def configuration_gaps(rule_file: Path = RULE_FILE) -> list[str]:
-    """What ``conf/config.yaml`` and ``conf/experiment/paper.yaml`` lack for the rule of
-    ``rule_file``: a setting of the rule that config.yaml does not defer to it, a ``${rule:...}``
-    the rule does not give, a setting of the rule the paper's settings do not put back."""
+def configuration_gaps(rule_file: Path = RULE_FILE, conf: Path = RULE_FILE.parent) -> list[str]:
+    """What ``conf/config.yaml`` and ``conf/experiment/paper.yaml`` (of the folder ``conf``) lack
+    for the rule of ``rule_file``: a setting of the rule that config.yaml does not defer to it, a
+    ``${rule:...}`` the rule does not give, a setting of the rule the paper's settings do not put
+    back."""
     from cbdpi.resume import flatten
 
     settings = set(OmegaConf.load(rule_file).settings)
-    conf = RULE_FILE.parent
     config = flatten(OmegaConf.to_container(OmegaConf.load(conf / "config.yaml")))
     paper = OmegaConf.load(conf / "experiment" / "paper.yaml")
     deferring = {k for k, v in config.items() if isinstance(v, str) and v.startswith("${rule:")}
@@ -202,8 +203,7 @@ def describe_rule(cfg: DictConfig) -> str | None:
         return None
     facts = env_facts(cfg.env) if any(d.reads for d in ruled) else {}
     parts = [
-        f"{d.setting}={d.value(facts)} ({', '.join(f'{n} {facts[n]:.3g}' for n in d.reads) or 'constant'})"
-        for d in ruled
+        f"{d.setting}={d.value(facts)} ({', '.join(f'{n} {facts[n]:.3g}' for n in d.reads) or d.kind})" for d in ruled
     ]
     return "rule for the env (cbdpi/rule.py, conf/rule.yaml): " + "; ".join(parts)
 

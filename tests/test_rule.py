@@ -47,7 +47,8 @@ def test_a_gymnasium_id_without_an_env_file_trains_with_the_rules_settings(tmp_p
     saved = OmegaConf.load(tmp_path / "run" / "config.yaml")
     assert saved.env.name == "Pendulum-v1" and saved.loss.rho == 27.0  # not BipedalWalker's 4
     log = (tmp_path / "run" / "train.log").read_text()
-    assert "rule for the env (cbdpi/rule.py, conf/rule.yaml): loss.rho=27.0 (reward_spread 10.8)" in log
+    (line,) = [line for line in log.splitlines() if " - rule for the env (cbdpi/rule.py, conf/rule.yaml): " in line]
+    assert "loss.rho=27.0 (reward_spread 10.8)" in line.split(": ", 1)[1].split("; ")
 
 
 def test_the_papers_settings_are_one_override_away_on_any_env():

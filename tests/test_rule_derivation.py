@@ -164,13 +164,17 @@ def test_a_rule_config_yaml_does_not_defer_to_is_named_as_work_left(tmp_path):
     made = decisions(study("A", base(), (0, 10)), study("B", base(), (0, 10)))
     path = tmp_path / "rule.yaml"
     write_rule(list(made.values()), ["A", "B"], str(path))
-    gaps = configuration_gaps(path)
+    conf = tmp_path / "conf"  # a configuration that defers rho only; the paper's settings give rho
+    (conf / "experiment").mkdir(parents=True)
+    (conf / "config.yaml").write_text("optim: {critic_lr: 1.0e-4}\nloss: {rho: '${rule:loss.rho}'}\n")
+    (conf / "experiment" / "paper.yaml").write_text("loss: {rho: 4.0}\n")
+    gaps = configuration_gaps(path, conf)
     assert "conf/config.yaml: optim.critic_lr is not ${rule:optim.critic_lr}" in gaps
     assert "conf/experiment/paper.yaml: loss.greedy_q not given (the paper's value)" in gaps
     assert not any(g.startswith("conf/config.yaml: loss.rho") for g in gaps)  # config.yaml defers rho already
     rho_gone = [d for d in made.values() if d.setting != "loss.rho"]
     write_rule(rho_gone, ["A", "B"], str(path))  # rho left to the env files: config.yaml's ${rule:loss.rho} dangles
-    assert "conf/config.yaml: ${rule:loss.rho}, which conf/rule.yaml does not give" in configuration_gaps(path)
+    assert "conf/config.yaml: ${rule:loss.rho}, which conf/rule.yaml does not give" in configuration_gaps(path, conf)
 
 
 def test_the_command_answers_one_study_or_a_study_without_seeds_in_one_line(tmp_path, capsys):
