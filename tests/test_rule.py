@@ -75,11 +75,11 @@ def test_the_rule_names_the_setting_it_derives_when_the_env_cannot_be_probed(mon
 
 
 def test_python_m_cbdpi_rule_reports_the_facts_and_what_the_configuration_takes(capsys):
-    assert rule.main(["env=Pendulum-v1"]) == 0
+    assert rule.main(["env=Pendulum-v1", "loss.rho=40"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["env"] == "Pendulum-v1" and report["facts"]["time_limit"] == 200
     rho = report["settings"]["loss.rho"]
-    assert (rho["value"], rho["configured"], rho["in_use"]) == (27.0, 40.0, False)  # the env file's 40 wins
+    assert (rho["value"], rho["configured"], rho["in_use"]) == (27.0, 40.0, False)  # a value given wins
 
 
 # (env file, setting): an env file's own value of a setting the rule gives, kept until the studies
