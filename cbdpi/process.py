@@ -26,7 +26,8 @@ def stop_received() -> int | None:
 
 
 def record_stop(signum, frame=None) -> None:
-    """A signal handler that only records the stop (a worker between two jobs)."""
+    """A signal handler that only records the stop: a launcher's worker between two jobs (the
+    run it starts next stops at once, with a checkpoint)."""
     global _received
     if _received is None:
         _received = signum
@@ -36,24 +37,37 @@ class StopRequest:
     """Ctrl-C (SIGINT), SIGTERM (``kill``, a cluster's time limit) or SIGUSR2 (what SLURM sends
     submitit jobs ahead of their time limit) asks the run to stop: it finishes the env step and
     update under way, saves a checkpoint, then exits with ``EXIT_STOPPED``, so a checkpoint never
-    holds half an update. A second signal stops at once (the last checkpoint is kept)."""
+    holds half an update. A second signal stops at once (the last checkpoint is kept). SIGUSR1
+    asks the same but never stops at once: it is how a launcher passes a stop on to its runs
+    (hydra/launcher=parallel), which may have had the signal already (a signal to their process
+    group reaches them and the launcher both)."""
 
-    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGUSR2)
+    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGUSR2, signal.SIGUSR1)
+    PASSED_ON = signal.SIGUSR1
 
     def __init__(self):
-        self.signal = None
+        self.signal = None  # the first stop
+        self._direct = None  # the first stop not passed on: a second one stops at once
         self._previous = {}
 
     def __call__(self, signum, frame):
-        if self.signal is not None:
-            raise KeyboardInterrupt
-        self.signal = signum
-        record_stop(signum)
+        # A passed-on stop and the signal it passes on may arrive in either order (Python runs
+        # the handlers of signals pending together in the order of their numbers).
+        if signum != self.PASSED_ON:
+            if self._direct is not None:
+                raise KeyboardInterrupt
+            self._direct = signum
+        if self.signal is None:
+            self.signal = signum
+            record_stop(signum)
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():  # signals reach the main thread only
             for sig in self.SIGNALS:
                 self._previous[sig] = signal.signal(sig, self)
+            if self._previous[signal.SIGTERM] is record_stop:  # a launcher's worker, stopped while this run started
+                self.signal = stop_received()
+                self._direct = self.signal if self.signal != self.PASSED_ON else None
         return self
 
     def __exit__(self, *exc):

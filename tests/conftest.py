@@ -111,10 +111,10 @@ def run_train(args, cwd, timeout=300, **extra_env) -> subprocess.CompletedProces
     )
 
 
-def start_train(args, cwd) -> subprocess.Popen:
+def start_train(args, cwd, **popen) -> subprocess.Popen:
     """``python train.py *args`` started in ``cwd``, its stderr kept for the failure message."""
     return subprocess.Popen(
-        train_command(*args), cwd=cwd, env=train_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+        train_command(*args), cwd=cwd, env=train_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, **popen
     )
 
 

@@ -119,15 +119,15 @@ def test_a_stopped_multirun_continues_where_it_stopped_and_equals_an_uninterrupt
     assert (second / "train.log").read_text().count(" - resuming ") == 1
 
 
-# 3 seeds, 2 at a time: the third is not started when the first two stop
+# 5 seeds, 2 at a time: more jobs than joblib hands out ahead (2 x n_jobs), none started after a stop
 PARALLEL_GRID = [
     "-m",
-    "seed=0,1,2",
+    "seed=0,1,2,3,4",
     "resume=auto",
     "env=Pendulum-v1",
     *TINY,
     "threads=1",
-    "collector.total_frames=200",
+    "collector.total_frames=120",
     "hydra/launcher=parallel",
     "hydra.launcher.n_jobs=2",
     "hydra.sweep.subdir=${seed}",
@@ -140,13 +140,15 @@ def _loky_workers(pid: int) -> list[int]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("signalled", ["the multirun", "its workers"])
+@pytest.mark.parametrize("signalled", ["the multirun", "its process group", "its workers"])
 def test_a_stopped_parallel_multirun_saves_every_run_in_flight_and_starts_no_other(tmp_path, signalled):
     sweep = tmp_path / "sweep"
-    process = start_train([*PARALLEL_GRID, f"hydra.sweep.dir={sweep}"], tmp_path)
+    process = start_train([*PARALLEL_GRID, f"hydra.sweep.dir={sweep}"], tmp_path, start_new_session=True)
     wait_until(process, lambda: all(latest_checkpoint(str(sweep / seed)) for seed in ("0", "1")))  # both midway
-    if signalled == "the multirun":  # kill, a scheduler: the Hydra process passes it on
+    if signalled == "the multirun":  # kill <pid>: the Hydra process passes it on
         process.send_signal(signal.SIGTERM)
+    elif signalled == "its process group":  # a scheduler, `timeout`: the runs have it twice, theirs and passed on
+        os.killpg(process.pid, signal.SIGTERM)
     else:  # a driver that signals the runs themselves (benchmarks/characterisation.py)
         for worker in _loky_workers(process.pid):
             os.kill(worker, signal.SIGTERM)
@@ -154,19 +156,19 @@ def test_a_stopped_parallel_multirun_saves_every_run_in_flight_and_starts_no_oth
     assert process.returncode == 75, stderr.decode()[-2000:]
     for seed in ("0", "1"):  # each saved where it stopped: nothing lost
         log = (sweep / seed / "train.log").read_text()
-        stop = re.search(r"stopped by SIGTERM at frame (\d+) with a checkpoint", log)
+        stop = re.search(r"stopped by SIG(TERM|USR1) at frame (\d+) with a checkpoint", log)
         assert stop, log[-2000:]
-        assert checkpoint_frames(str(sweep / seed)) == int(stop.group(1)) < 200
-    assert not (sweep / "2").exists()
+        assert checkpoint_frames(str(sweep / seed)) == int(stop.group(2)) < 120
+    assert not any((sweep / seed).exists() for seed in ("2", "3", "4"))
     if signalled != "the multirun":
         return  # continuing is the same either way
 
     result = run_train([*PARALLEL_GRID, f"hydra.sweep.dir={sweep}"], tmp_path, timeout=600)  # the same command
     assert result.returncode == 0, result.stderr[-3000:]
-    for seed in ("0", "1", "2"):
+    for seed in ("0", "1", "2", "3", "4"):
         log = (sweep / seed / "train.log").read_text()
-        assert log.count(" - starting ") == 1 and log.count(" - resuming ") == (seed != "2"), seed
-        assert json.loads((sweep / seed / "summary.json").read_text())["frames"] == 200
+        assert log.count(" - starting ") == 1 and log.count(" - resuming ") == (seed in "01"), seed
+        assert json.loads((sweep / seed / "summary.json").read_text())["frames"] == 120
 
 
 @pytest.mark.slow

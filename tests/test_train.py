@@ -146,6 +146,46 @@ def test_sigusr2_asks_the_run_to_stop_like_sigterm():
     assert signal.getsignal(signal.SIGUSR2) is before  # given back after training
 
 
+@pytest.fixture
+def fresh_process_stop(monkeypatch):
+    """cbdpi.process's record of a stop, empty for the test and put back after it."""
+    import cbdpi.process
+
+    monkeypatch.setattr(cbdpi.process, "_received", None)
+
+
+def test_a_passed_on_stop_and_the_signal_it_passes_on_stop_the_run_once_in_either_order(fresh_process_stop):
+    import signal
+
+    for first, second in ((signal.SIGUSR1, signal.SIGTERM), (signal.SIGTERM, signal.SIGUSR1)):
+        with StopRequest() as stop:
+            signal.raise_signal(first)
+            signal.raise_signal(second)  # the same stop twice: a process group's signal and its launcher's
+            assert stop.signal == first
+            signal.raise_signal(signal.SIGUSR1)  # passed on again: still the same stop
+            with pytest.raises(KeyboardInterrupt):
+                signal.raise_signal(signal.SIGINT)  # a second stop sent to the run itself: at once
+
+
+def test_a_stop_a_worker_recorded_between_two_jobs_stops_its_next_run(fresh_process_stop):
+    import signal
+
+    from cbdpi.process import record_stop, stop_received
+
+    before = {sig: signal.signal(sig, record_stop) for sig in StopRequest.SIGNALS}  # a parallel launcher's worker
+    try:
+        with StopRequest() as stop:
+            assert stop.signal is None  # nothing recorded: the run trains
+        signal.raise_signal(signal.SIGTERM)  # between jobs, or while the next run starts
+        assert stop_received() == signal.SIGTERM
+        with StopRequest() as stop:
+            assert stop.signal == signal.SIGTERM  # it stops after one step, with a checkpoint
+        assert signal.getsignal(signal.SIGTERM) is record_stop
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
+
+
 def test_progress_goes_to_train_log_without_a_terminal(tmp_path):
     run_dir = tmp_path / "run"
     output = tmp_path / "output.txt"

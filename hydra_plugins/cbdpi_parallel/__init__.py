@@ -4,16 +4,22 @@ Hydra's own (``hydra/launcher=joblib``) runs each job in a loky worker process. 
 stop saves a checkpoint and exits 75 (``cbdpi.process``); joblib takes that exit for an error and
 ends the other workers at once, so a run still finishing its update loses everything since its
 last checkpoint, and a signal to the Hydra process itself ends the workers without a checkpoint.
-Here a stop is a result, not an error:
+Here the end of a run by ``sys.exit`` is a result, not an error:
 
-- a signal to the Hydra process (SIGTERM, SIGUSR2; Ctrl-C reaches every process of the terminal's
-  group by itself) is passed to the workers, and no further job is handed out;
-- a worker asked to stop, by that or directly, lets its run save and exit, returns ``STOPPED``
-  and starts no job after it, even between two jobs (a signal then is only recorded);
-- once every job handed out has returned, the multirun exits 75: the same command continues it,
-  each stopped run from its checkpoint (``resume=auto``), a study's stopped trials queued again.
+- a stop, to the Hydra process (SIGINT, SIGTERM, SIGUSR2), to its process group or to a worker,
+  ends the multirun: the Hydra process passes it on to every worker as SIGUSR1 (a stop that never
+  stops a run at once, though the run may have had the signal itself), and hands out no further
+  job; so does a run that exits for any other reason (a non-finite loss, a full disk);
+- each run in flight finishes its step, saves a checkpoint and exits; a worker asked to stop
+  starts no job after it, and a stop that reaches a worker between two jobs or while its run
+  starts is kept for that run (which then stops after one step, with a checkpoint);
+- once every job handed out has returned, the multirun exits with the runs' status (75 after a
+  stop: the same command continues it, each stopped run from its checkpoint with ``resume=auto``,
+  a study's stopped trials queued again), or returns as Hydra's would where every job finished.
 
-A second signal to the Hydra process stops at once (exit 130), as it does a single run.
+A second stop to the Hydra process ends it at once (exit 130), as it does a single run. The
+workers are found in Linux's ``/proc``; elsewhere a stop must reach them itself (a terminal's
+Ctrl-C reaches the whole process group).
 """
 
 from __future__ import annotations
@@ -39,28 +45,27 @@ from cbdpi.process import EXIT_STOPPED, StopRequest, record_stop, stop_received
 log = logging.getLogger(__name__)
 
 STOPPED = "stopped"  # a job's result when its run stopped with a checkpoint, or never started
-FORWARDED = (signal.SIGTERM, signal.SIGUSR2)  # SIGINT (Ctrl-C) reaches the workers from the terminal
 
 
 def _record_stops_between_jobs() -> None:
     """A worker's initializer: a stop that arrives while no run holds the signals is recorded
-    (the worker then starts no job) instead of ending the worker, which would make loky end its
-    siblings and their runs."""
+    (the run starting then stops after one step; no further job starts) instead of ending the
+    worker, which would make loky end its siblings and their runs."""
     for sig in StopRequest.SIGNALS:
         signal.signal(sig, record_stop)
 
 
-def run_job_until_stopped(*job: Any) -> JobReturn | str:
-    """One job in a worker: Hydra's ``execute_job``, with a stop (the run's exit 75) returned as
-    ``STOPPED``; in a worker that was asked to stop, ``STOPPED`` without starting the job."""
+def run_job_until_stopped(idx: int, *job: Any) -> tuple[int, JobReturn | str | int]:
+    """One job in a worker: ``(idx, result)``, the result Hydra's ``execute_job``'s, or ``STOPPED``
+    for a run that stopped with a checkpoint (exit 75) or a job not started in a worker asked to
+    stop, or the exit status of a run that ended the process another way."""
     if stop_received() is not None:
-        return STOPPED
+        return idx, STOPPED
     try:
-        return execute_job(*job)
+        return idx, execute_job(idx, *job)
     except SystemExit as exit:
-        if exit.code == EXIT_STOPPED:
-            return STOPPED
-        raise
+        code = exit.code if isinstance(exit.code, int) else 1
+        return idx, STOPPED if code == EXIT_STOPPED else code
 
 
 def _loky_workers() -> list[int]:
@@ -80,27 +85,34 @@ def _loky_workers() -> list[int]:
 
 class _ParentStop:
     """The Hydra process's signal handlers while its jobs run: the first stop is recorded and
-    passed to the workers; a second ends the multirun at once."""
+    passed on to the workers; a second ends the multirun at once."""
 
     def __init__(self):
-        self.signal, self._previous = None, {}
+        self.signal, self.passed_on, self._previous = None, False, {}
 
     def __call__(self, signum, frame):
         if self.signal is not None:
             sys.exit(130)
         self.signal = signum
         log.info("%s: no further job starts; the runs in flight save a checkpoint", signal.Signals(signum).name)
-        if signum in FORWARDED:
-            for pid in _loky_workers():
-                try:
-                    os.kill(pid, signum)
-                except ProcessLookupError:
-                    pass
+        self.pass_on()
+
+    def pass_on(self) -> None:
+        """SIGUSR1 to every worker, once: each run in flight stops with a checkpoint."""
+        if self.passed_on:
+            return
+        self.passed_on = True
+        for pid in _loky_workers():
+            try:
+                os.kill(pid, StopRequest.PASSED_ON)
+            except ProcessLookupError:
+                pass
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():  # signals reach the main thread only
             for sig in StopRequest.SIGNALS:
-                self._previous[sig] = signal.signal(sig, self)
+                if sig != StopRequest.PASSED_ON:
+                    self._previous[sig] = signal.signal(sig, self)
         return self
 
     def __exit__(self, *exc):
@@ -122,29 +134,42 @@ class ParallelLauncher(JoblibLauncher):
         joblib_cfg.pop("backend", None)  # loky: Hydra's jobs cannot share one process's threads
         process_joblib_cfg(joblib_cfg)
         log.info(
-            "Launching %d jobs, %s at a time, sweep output dir: %s", len(job_overrides), joblib_cfg["n_jobs"], sweep_dir
+            "Launching %d jobs (n_jobs=%s), sweep output dir: %s", len(job_overrides), joblib_cfg["n_jobs"], sweep_dir
         )
         for idx, overrides in enumerate(job_overrides):
             log.info("\t#%d : %s", initial_job_idx + idx, " ".join(filter_overrides(overrides)))
         state = Singleton.get_state()
+        results: dict[int, JobReturn | str | int] = {}
         with _ParentStop() as stop:
 
             def jobs():
                 for idx, overrides in enumerate(job_overrides):
-                    if stop.signal is not None:
+                    if stop.signal is not None or stop.passed_on:
                         return
-                    job = (initial_job_idx + idx, overrides, self.hydra_context, self.config, self.task_function, state)
-                    yield delayed(run_job_until_stopped)(*job)
+                    job = (overrides, self.hydra_context, self.config, self.task_function, state)
+                    yield delayed(run_job_until_stopped)(initial_job_idx + idx, *job)
 
             backend = LokyBackend(initializer=_record_stops_between_jobs)
-            results = Parallel(backend=backend, **joblib_cfg)(jobs())
-        stopped = sum(r == STOPPED for r in results)
-        if stop.signal is not None or stopped:
+            for idx, result in Parallel(backend=backend, return_as="generator_unordered", **joblib_cfg)(jobs()):
+                results[idx] = result
+                if not isinstance(result, JobReturn):  # a run stopped or ended its process: so do the others
+                    stop.pass_on()
+        ended = [r for r in results.values() if not isinstance(r, JobReturn)]
+        if ended:
+            codes = [r for r in ended if r != STOPPED]
             log.info(
-                "stopped: %d of %d jobs finished, %d stopped or not started; the same command continues them",
-                len(results) - stopped,
+                "stopped: %d of this launch's %d jobs returned, %d stopped or not started%s; the same command continues them",
+                len(results) - len(ended),
                 len(job_overrides),
-                len(job_overrides) - len(results) + stopped,
+                len(job_overrides) - len(results) + len(ended),
+                f", a run exited with status {codes[0]}" if codes else "",
+            )
+            sys.exit(codes[0] if codes else EXIT_STOPPED)
+        if len(results) < len(job_overrides):  # a stop before every job was handed out
+            log.info(
+                "stopped: %d of this launch's %d jobs returned; the same command continues them",
+                len(results),
+                len(job_overrides),
             )
             sys.exit(EXIT_STOPPED)
-        return results
+        return [results[initial_job_idx + i] for i in range(len(job_overrides))]
