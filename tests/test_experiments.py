@@ -15,6 +15,7 @@ from omegaconf import OmegaConf
 from cbdpi.checkpoint_layout import checkpoint_frames, latest_checkpoint
 from cbdpi.config import validate_config
 from conftest import ROOT, TINY, compose_config, run_train, start_train, wait_until
+from hydra_plugins.cbdpi_parallel import loky_workers
 
 # the grids (an experiment file with a sweep); +experiment=paper is settings only (tests/test_rule.py)
 EXPERIMENTS = sorted(
@@ -134,11 +135,6 @@ PARALLEL_GRID = [
 ]
 
 
-def _loky_workers(pid: int) -> list[int]:
-    children = " ".join(p.read_text() for p in Path(f"/proc/{pid}/task").glob("*/children")).split()
-    return [int(c) for c in children if b"popen_loky_posix" in Path(f"/proc/{c}/cmdline").read_bytes()]
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("signalled", ["the multirun", "its process group", "its workers"])
 def test_a_stopped_parallel_multirun_saves_every_run_in_flight_and_starts_no_other(tmp_path, signalled):
@@ -150,7 +146,7 @@ def test_a_stopped_parallel_multirun_saves_every_run_in_flight_and_starts_no_oth
     elif signalled == "its process group":  # a scheduler, `timeout`: the runs have it twice, theirs and passed on
         os.killpg(process.pid, signal.SIGTERM)
     else:  # a driver that signals the runs themselves (benchmarks/characterisation.py)
-        for worker in _loky_workers(process.pid):
+        for worker in loky_workers(process.pid):
             os.kill(worker, signal.SIGTERM)
     _, stderr = process.communicate(timeout=120)
     assert process.returncode == 75, stderr.decode()[-2000:]
@@ -228,9 +224,8 @@ def _trials(db: Path) -> list:
 def test_a_stopped_study_continues_without_losing_or_repeating_a_trial(tmp_path):
     sweep = tmp_path / "study"
     process = start_train([*SEARCH, "hydra.sweeper.n_trials=2", f"hydra.sweep.dir={sweep}"], tmp_path)
-    wait_until(
-        process, lambda: any(latest_checkpoint(str(d)) for d in sweep.glob("trial_*/seed_*"))
-    )  # the first trial is midway
+    # the first trial is midway
+    wait_until(process, lambda: any(latest_checkpoint(str(d)) for d in sweep.glob("trial_*/seed_*")))
     process.kill()  # the sweeper too: its trial stays RUNNING in the study
     process.communicate(timeout=60)
     (stopped,) = [t for t in _trials(sweep / "optuna.db") if t.state.name == "RUNNING"]

@@ -68,11 +68,11 @@ def run_job_until_stopped(idx: int, *job: Any) -> tuple[int, JobReturn | str | i
         return idx, STOPPED if code == EXIT_STOPPED else code
 
 
-def _loky_workers() -> list[int]:
-    """The pids of this process's loky workers (Linux ``/proc``; elsewhere none are found, and a
-    stop must be sent to the workers as well, as Ctrl-C is)."""
+def loky_workers(pid: int | None = None) -> list[int]:
+    """The pids of the loky workers of process ``pid`` (this one by default; Linux ``/proc``:
+    elsewhere none are found, and a stop must be sent to the workers as well, as Ctrl-C is)."""
     pids = []
-    for children in Path(f"/proc/{os.getpid()}/task").glob("*/children"):
+    for children in Path(f"/proc/{pid or os.getpid()}/task").glob("*/children"):
         for pid in children.read_text().split():
             try:
                 cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
@@ -102,7 +102,7 @@ class _ParentStop:
         if self.passed_on:
             return
         self.passed_on = True
-        for pid in _loky_workers():
+        for pid in loky_workers():
             try:
                 os.kill(pid, StopRequest.PASSED_ON)
             except ProcessLookupError:
@@ -144,7 +144,7 @@ class ParallelLauncher(JoblibLauncher):
 
             def jobs():
                 for idx, overrides in enumerate(job_overrides):
-                    if stop.signal is not None or stop.passed_on:
+                    if stop.passed_on:  # a signal, or a run that stopped or ended its process
                         return
                     job = (overrides, self.hydra_context, self.config, self.task_function, state)
                     yield delayed(run_job_until_stopped)(initial_job_idx + idx, *job)
@@ -154,22 +154,15 @@ class ParallelLauncher(JoblibLauncher):
                 results[idx] = result
                 if not isinstance(result, JobReturn):  # a run stopped or ended its process: so do the others
                     stop.pass_on()
-        ended = [r for r in results.values() if not isinstance(r, JobReturn)]
-        if ended:
-            codes = [r for r in ended if r != STOPPED]
+        returned = sum(isinstance(r, JobReturn) for r in results.values())
+        if returned < len(job_overrides):  # a stop, or a run that ended its process: not every job ran
+            codes = [r for r in results.values() if not isinstance(r, JobReturn) and r != STOPPED]
             log.info(
                 "stopped: %d of this launch's %d jobs returned, %d stopped or not started%s; the same command continues them",
-                len(results) - len(ended),
+                returned,
                 len(job_overrides),
-                len(job_overrides) - len(results) + len(ended),
+                len(job_overrides) - returned,
                 f", a run exited with status {codes[0]}" if codes else "",
             )
             sys.exit(codes[0] if codes else EXIT_STOPPED)
-        if len(results) < len(job_overrides):  # a stop before every job was handed out
-            log.info(
-                "stopped: %d of this launch's %d jobs returned; the same command continues them",
-                len(results),
-                len(job_overrides),
-            )
-            sys.exit(EXIT_STOPPED)
         return [results[initial_job_idx + i] for i in range(len(job_overrides))]
